@@ -1,0 +1,38 @@
+// Bilinear fetches from half-float RGBA buffers (colour in rgb, depth_view in a, as in §7).
+//
+// Texel space: texel q = (x, y) of a width×height buffer is at position q; a screen position s
+// maps to texel space as s - 0.5 (minus the buffer's subpixel offset phi for subpixel buffers).
+// Addressing clamps to the edge. vload_half4 reads 16-bit floats into float4 (PoCL has no
+// cl_khr_fp16, but vload_half/vstore_half work on plain buffers).
+
+#ifndef FETCH_CL
+#define FETCH_CL
+
+inline float4 texel_half4(__global const half* buf, int width, int height, int x, int y) {
+    x = clamp(x, 0, width - 1);
+    y = clamp(y, 0, height - 1);
+    return vload_half4(y * width + x, buf);
+}
+
+// Standard bilinear interpolation at texel-space position u (what eq. 18 calls b(.)).
+inline float4 bilinear_half4(__global const half* buf, int width, int height, float2 u) {
+    float2 q = floor(u);
+    float2 f = u - q;
+    int x = (int)q.x, y = (int)q.y;
+    float4 a = texel_half4(buf, width, height, x, y);
+    float4 b = texel_half4(buf, width, height, x + 1, y);
+    float4 c = texel_half4(buf, width, height, x, y + 1);
+    float4 d = texel_half4(buf, width, height, x + 1, y + 1);
+    return mix(mix(a, b, f.x), mix(c, d, f.x), f.y);
+}
+
+// The four texels' smallest depth: 0 marks background, which never reprojects.
+inline float min_depth4(__global const half* buf, int width, int height, float2 u) {
+    float2 q = floor(u);
+    int x = (int)q.x, y = (int)q.y;
+    float d0 = texel_half4(buf, width, height, x, y).w, d1 = texel_half4(buf, width, height, x + 1, y).w;
+    float d2 = texel_half4(buf, width, height, x, y + 1).w, d3 = texel_half4(buf, width, height, x + 1, y + 1).w;
+    return fmin(fmin(d0, d1), fmin(d2, d3));
+}
+
+#endif

@@ -1,0 +1,102 @@
+// Frame records and exact reprojection (SPEC §4).
+//
+// A frame record is an array of float4 rows describing frame t (layout from
+// workbench.scene.FRAME_LAYOUT, passed as -D defines so host and device cannot drift):
+//   FR_CAM+0..2     world->camera rows (OpenCV axes: x right, y down, z forward)
+//   FR_INTR         (fx, fy, cx, cy); screen coordinates are continuous pixels, pixel p's center at p+0.5
+//   FR_EYE          eye position (world)
+//   FR_LIGHT        light position (world); FR_LIGHT_COLOR (rgb, ambient); FR_BACKGROUND (rgb)
+//   FR_OBJ + FR_OBJ_STRIDE*o + 0..2   object->world rows; +3..5 world->object rows
+// Depth is camera-space z ("depth_view").
+
+#ifndef FRAME_CL
+#define FRAME_CL
+
+// {{{ transforms
+
+inline float3 affine3(__global const float4* m, float3 p) {
+    float4 ph = (float4)(p, 1.0f);
+    return (float3)(dot(m[0], ph), dot(m[1], ph), dot(m[2], ph));
+}
+
+inline float3 linear3(__global const float4* m, float3 v) {
+    return (float3)(dot(m[0].xyz, v), dot(m[1].xyz, v), dot(m[2].xyz, v));
+}
+
+inline float3 obj_to_world(__global const float4* fr, int o, float3 p_obj) {
+    return affine3(fr + FR_OBJ + FR_OBJ_STRIDE * o, p_obj);
+}
+
+inline float3 world_to_obj(__global const float4* fr, int o, float3 p_world) {
+    return affine3(fr + FR_OBJ + FR_OBJ_STRIDE * o + 3, p_world);
+}
+
+// Normals transform with the inverse transpose: n_world = (world->object linear part)^T n_obj.
+inline float3 normal_to_world(__global const float4* fr, int o, float3 n_obj) {
+    __global const float4* inv = fr + FR_OBJ + FR_OBJ_STRIDE * o + 3;
+    return normalize(inv[0].xyz * n_obj.x + inv[1].xyz * n_obj.y + inv[2].xyz * n_obj.z);
+}
+
+// (x, y, depth_view) of a world point seen in frame fr.
+inline float3 world_to_screen(__global const float4* fr, float3 p_world) {
+    float3 pc = affine3(fr + FR_CAM, p_world);
+    float4 k = fr[FR_INTR];
+    float z = pc.z;
+    float inv_z = (fabs(z) > 1e-20f) ? 1.0f / z : 0.0f;
+    return (float3)(k.x * pc.x * inv_z + k.z, k.y * pc.y * inv_z + k.w, z);
+}
+
+// Unnormalized ray direction R^T K^-1 [x, y, 1]: a hit at parameter s has depth_view s.
+inline float3 ray_dir(__global const float4* fr, float2 px) {
+    float4 k = fr[FR_INTR];
+    float a = (px.x - k.z) / k.x, b = (px.y - k.w) / k.y;
+    return fr[FR_CAM + 0].xyz * a + fr[FR_CAM + 1].xyz * b + fr[FR_CAM + 2].xyz;
+}
+
+// }}}
+
+// {{{ reprojection pi_{t-k}(x) and its Jacobian (eq. 14, 15)
+
+// The surface point p_obj of object o, carried to frame fr_prev and projected there.
+inline float3 reproject(__global const float4* fr_prev, int o, float3 p_obj) {
+    return world_to_screen(fr_prev, obj_to_world(fr_prev, o, p_obj));
+}
+
+// Frustum test: in front of the camera and inside the image.
+inline int in_frustum(float3 s, int width, int height) {
+    return s.z > 1e-6f && s.x >= 0.0f && s.y >= 0.0f && s.x < (float)width && s.y < (float)height;
+}
+
+// Depth test with a relative tolerance (a named parameter of each method).
+inline int depth_matches(float depth_expected, float depth_stored, float rel_tol) {
+    return fabs(depth_expected - depth_stored) <= rel_tol * fabs(depth_expected);
+}
+
+// J = d pi_prev / d x at screen position px_now, for the surface through p_obj with normal n_obj.
+// Exact for the tangent plane: rays through px_now +- h hit the plane (closed form), those points
+// are carried to fr_prev and projected; central differences of that map give J (rows: dx', dy').
+inline float4 reproject_jacobian(__global const float4* fr_now, __global const float4* fr_prev,
+                                 int o, float3 p_obj, float3 n_obj, float2 px_now) {
+    const float h = 0.5f;
+    float3 pw = obj_to_world(fr_now, o, p_obj);
+    float3 nw = normal_to_world(fr_now, o, n_obj);
+    float3 eye = fr_now[FR_EYE].xyz;
+    float plane = dot(nw, pw - eye);
+    float2 offs[4] = {(float2)(h, 0.0f), (float2)(-h, 0.0f), (float2)(0.0f, h), (float2)(0.0f, -h)};
+    float2 s[4];
+    for (int i = 0; i < 4; ++i) {
+        float3 d = ray_dir(fr_now, px_now + offs[i]);
+        float denom = dot(nw, d);
+        // A grazing ray never meets the plane: fall back to the point itself (J shrinks, r_k is clamped later).
+        float u = (fabs(denom) > 1e-12f) ? plane / denom : 0.0f;
+        float3 q = (fabs(denom) > 1e-12f && u > 0.0f) ? eye + u * d : pw;
+        s[i] = reproject(fr_prev, o, world_to_obj(fr_now, o, q)).xy;
+    }
+    float2 jx = (s[0] - s[1]) / (2.0f * h);
+    float2 jy = (s[2] - s[3]) / (2.0f * h);
+    return (float4)(jx.x, jy.x, jx.y, jy.y);  // (J00, J01, J10, J11)
+}
+
+// }}}
+
+#endif

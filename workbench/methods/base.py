@@ -1,0 +1,105 @@
+"""The one interface every method has: reset, render frame t, outputs, state bytes.
+
+The CLI, the GUI, the recorder and the benchmarks drive methods only through `Method`; a
+method's extra maps (eval count, N, alpha, residual, fail mask) travel by name in
+`FrameOutput.maps`, so views and recordings show them without knowing the method.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from workbench.errors import WorkbenchError
+from workbench.render import Renderer
+
+
+@dataclass
+class FrameOutput:
+    color: np.ndarray  # (H, W, 3) float32, linear [0, 1]
+    evals: np.ndarray  # (H, W) shader evaluations per pixel this frame
+    rays_per_pixel: float
+    ms: dict[str, float]  # per pass, from OpenCL profiling events (host passes timed on the host)
+    maps: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def ms_total(self) -> float:
+        return float(sum(self.ms.values()))
+
+
+@dataclass(frozen=True)
+class Param:
+    default: Any
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] | None = None
+
+
+class Method(ABC):
+    """Base of all methods. Subclasses set `key`, `PARAMS` and implement `_render`."""
+
+    key: ClassVar[str]
+    PARAMS: ClassVar[dict[str, Param]] = {}
+
+    def __init__(self, renderer: Renderer, seed: int = 0, **params: Any) -> None:
+        self.r = renderer
+        self.seed = seed
+        self.params = self.check_params(params)
+        self.reset()
+
+    @classmethod
+    def check_params(cls, params: dict[str, Any], file: object = None, prefix: str = "") -> dict[str, Any]:
+        out = {}
+        for name, value in params.items():
+            if name not in cls.PARAMS:
+                known = ", ".join(sorted(cls.PARAMS)) or "none"
+                raise WorkbenchError(f"unknown parameter of '{cls.key}' (known: {known})", file=file,
+                                     field=f"{prefix}{name}")
+        for name, spec in cls.PARAMS.items():
+            v = params.get(name, spec.default)
+            if spec.choices is not None:
+                if v not in spec.choices:
+                    raise WorkbenchError(f"must be one of {', '.join(spec.choices)}", file=file, field=f"{prefix}{name}")
+            elif isinstance(spec.default, (int, float)) and not isinstance(spec.default, bool):
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise WorkbenchError("must be a number", file=file, field=f"{prefix}{name}")
+                if (spec.lo is not None and v < spec.lo) or (spec.hi is not None and v > spec.hi):
+                    raise WorkbenchError(f"must lie in [{spec.lo}, {spec.hi}], got {v}", file=file,
+                                         field=f"{prefix}{name}")
+                v = type(spec.default)(v)
+            out[name] = v
+        return out
+
+    def reset(self) -> None:
+        """Forget all history (the next frame starts from scratch)."""
+
+    def render(self, t: int) -> FrameOutput:
+        self.r.take_counts()
+        self.r.gpu.take_timings()
+        color, evals, maps = self._render(t)
+        rays, _ = self.r.take_counts()
+        ms = self.r.gpu.take_timings()
+        npx = self.r.width * self.r.height
+        return FrameOutput(color, evals, rays / npx, ms, maps)
+
+    @abstractmethod
+    def _render(self, t: int) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """(color (H,W,3), evals per pixel (H,W), maps) of frame t."""
+
+    def state_bytes(self) -> int:
+        """Bytes of state carried from frame to frame."""
+        return 0
+
+    def set_params(self, **params: Any) -> None:
+        """Change parameters between frames (GUI sliders); history is kept."""
+        merged = dict(self.params)
+        merged.update(params)
+        self.params = self.check_params(merged)
+
+    def _rgb(self, color4: Any) -> np.ndarray:
+        c = color4.get() if hasattr(color4, "get") else color4
+        return np.ascontiguousarray(c.reshape(self.r.height, self.r.width, 4)[..., :3])

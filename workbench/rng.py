@@ -1,0 +1,27 @@
+"""Seeded counter-based random numbers: every draw is a pure function of (seed, stream, frame).
+
+NumPy's Philox is a counter-based generator: the key is (seed, stream) and the counter starts at
+the frame index, so frame t's jitter never depends on which frames were drawn before it.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+
+def generator(seed: int, stream: str, t: int) -> np.random.Generator:
+    key = np.array([seed & 0xFFFFFFFFFFFFFFFF, zlib.crc32(stream.encode())], np.uint64)
+    return np.random.Generator(np.random.Philox(key=key, counter=np.array([t, 0, 0, 0], np.uint64)))
+
+
+def uniform(seed: int, stream: str, t: int, shape: tuple[int, ...]) -> np.ndarray:
+    """Uniform in [0, 1)."""
+    return generator(seed, stream, t).random(shape, dtype=np.float32)
+
+
+def gaussian(seed: int, stream: str, t: int, shape: tuple[int, ...], sigma: float) -> np.ndarray:
+    return (generator(seed, stream, t).standard_normal(shape, dtype=np.float32) * np.float32(sigma)).astype(
+        np.float32
+    )

@@ -1,0 +1,155 @@
+"""`workbench run`: every method over the same frames, metrics against ground truth, reports.
+
+Frames are rendered method by method in one process (each method keeps its own history).
+Quality (PSNR, SSIM, flicker) is measured on the frames t with (t - start) % quality_every == 0,
+the same frames for every method; cost (ms per pass, evaluations and rays per pixel, state bytes)
+on every frame. Each method renders one warm-up frame (then resets) so OpenCL JIT time is not
+charged to frame 0.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from tqdm import tqdm
+
+from workbench import metrics
+from workbench.groundtruth import GroundTruth
+from workbench.methods import FrameOutput, Method, make_method
+from workbench.render import Renderer
+from workbench.session import Session
+
+
+@dataclass
+class FrameRow:
+    method: str
+    frame: int
+    ms: float
+    evals_mean: float
+    evals_max: float
+    rays_per_pixel: float
+    psnr: float | None = None
+    ssim: float | None = None
+    flicker: float | None = None
+    passes: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class RunResult:
+    session: Session
+    device: str
+    rows: list[FrameRow]
+    state_bytes: dict[str, int]
+    quality_frames: list[int]
+    showcase: dict[str, np.ndarray]  # method -> colour of the showcase frame, plus "groundtruth"
+    showcase_frame: int
+    gt_ms: float | None
+    maps: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        s = self.session
+        out: dict[str, Any] = {
+            "size": list(s.size),
+            "frames": s.frames,
+            "start": s.start,
+            "device": self.device,
+            "scene": s.scene.name,
+            "quality_frames": self.quality_frames,
+            "quality_every": s.quality_every,
+            "gt_samples": s.gt_samples,
+            "gt_ms_per_frame": self.gt_ms,
+            "methods": {},
+        }
+        for key in s.methods:
+            rows = [r for r in self.rows if r.method == key]
+            q = [r.psnr for r in rows if r.psnr is not None]
+            qs = [r.ssim for r in rows if r.ssim is not None]
+            fl = [r.flicker for r in rows if r.flicker is not None]
+            passes: dict[str, list[float]] = {}
+            for r in rows:
+                for name, ms in r.passes.items():
+                    passes.setdefault(name, []).append(ms)
+            out["methods"][key] = {
+                "psnr_mean": _mean(q),
+                "psnr_min": min(q) if q else None,
+                "ssim_mean": _mean(qs),
+                "flicker_mean": _mean(fl),
+                "ms_per_frame": statistics.median(r.ms for r in rows),
+                "ms_per_pass": {k: statistics.median(v) for k, v in passes.items()},
+                "evals_per_pixel_mean": statistics.fmean(r.evals_mean for r in rows),
+                "evals_per_pixel_max": max(r.evals_max for r in rows),
+                "rays_per_pixel_mean": statistics.fmean(r.rays_per_pixel for r in rows),
+                "state_bytes": self.state_bytes[key],
+                "params": _jsonable(s.params.get(key, {})),
+            }
+        return out
+
+
+def _mean(v: list[float]) -> float | None:
+    v = [x for x in v if x is not None and np.isfinite(x)]
+    return float(statistics.fmean(v)) if v else None
+
+
+def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: (v.item() if hasattr(v, "item") else v) for k, v in d.items()}
+
+
+def quality_frames(session: Session) -> list[int]:
+    return [t for t in session.frame_range if (t - session.start) % session.quality_every == 0]
+
+
+def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, FrameOutput], None] | None = None,
+        renderer: Renderer | None = None) -> RunResult:
+    w, h = session.size
+    r = renderer or Renderer(session.scene, w, h)
+    qf = quality_frames(session)
+    gt = GroundTruth(r, samples=session.gt_samples, seed=session.seed)
+    showcase_t = qf[-1]
+    rows: list[FrameRow] = []
+    state: dict[str, int] = {}
+    showcase: dict[str, np.ndarray] = {}
+    maps: dict[str, dict[str, np.ndarray]] = {}
+
+    # Ground truth first, with its own progress bar: it is the costly part (256 samples per pixel).
+    refs: dict[int, np.ndarray] = {}
+    gt_times = []
+    bar = tqdm(qf, desc="ground truth", unit="frame", disable=not progress, file=sys.stderr)
+    for t in bar:
+        import time
+
+        was_cached = gt.cached(t)
+        t0 = time.perf_counter()
+        refs[t] = gt.render(t)
+        if not was_cached:
+            gt_times.append((time.perf_counter() - t0) * 1e3)
+    showcase["groundtruth"] = refs[showcase_t]
+
+    for key in session.methods:
+        m: Method = make_method(key, r, session.params.get(key), seed=session.seed)
+        m.render(session.start)  # warm-up: JIT-compiles every kernel of the method
+        m.reset()
+        prev: tuple[int, np.ndarray] | None = None
+        bar = tqdm(session.frame_range, desc=key, unit="frame", disable=not progress, file=sys.stderr)
+        for t in bar:
+            out = m.render(t)
+            if on_frame is not None:
+                on_frame(key, t, out)
+            row = FrameRow(key, t, out.ms_total, float(out.evals.mean()), float(out.evals.max()),
+                           out.rays_per_pixel, passes=out.ms)
+            if t in refs:
+                row.psnr = metrics.psnr(refs[t], out.color)
+                row.ssim = metrics.ssim(refs[t], out.color)
+                if prev is not None and prev[0] == t - 1 and (t - 1) in refs:
+                    row.flicker = metrics.flicker(refs[t - 1], refs[t], prev[1], out.color)
+            prev = (t, out.color)
+            if t == showcase_t:
+                showcase[key] = out.color
+                maps[key] = out.maps
+            rows.append(row)
+        state[key] = m.state_bytes()
+    return RunResult(session, r.gpu.device_name, rows, state, qf, showcase, showcase_t,
+                     statistics.median(gt_times) if gt_times else None, maps)

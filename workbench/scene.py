@@ -1,0 +1,359 @@
+"""Scenes as plain data: a TOML/JSON file (or a dict) of meshes, materials, motion, lights, camera.
+
+Example (sessions/scenes/brick.toml):
+
+    [scene]
+    name = "brick"
+    background = [0.05, 0.05, 0.08]
+
+    [camera]
+    eye = [0, 0, 6]
+    target = [0, 0, 0]
+    fov_y = 40
+    motion = { type = "pan", velocity = [0.013, 0.004, 0] }
+
+    [[objects]]
+    name = "wall"
+    mesh = "plane"            # plane | box | sphere | cylinder | torus | a path (OBJ, PLY, GLB, ...)
+    size = [8, 6]
+    material = "brick"
+    params = { scale = 4.0 }
+    motion = { type = "static" }
+
+    [[lights]]
+    position = [2, 3, 6]
+    color = [1, 1, 1]
+
+Meshes are read with Open3D; everything about frame t (cameras, transforms, lights) is a pure
+function of the file and t. A scene's shading "changes over time" when a light or an object
+moves, or a view-dependent material is seen by a moving camera; only then does the amortized
+method allocate its residual buffers (§6).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.errors import WorkbenchError
+from workbench.materials import MATERIALS, material_params
+from workbench.motion import Motion, euler_matrix
+from workbench.schema import Table, read_table
+
+PRIMITIVES = {"plane", "box", "sphere", "cylinder", "torus"}
+
+# Frame record layout, shared with the kernels through -D defines (shaders/common/frame.cl):
+# float4 rows: world->camera 3×4, intrinsics, eye, light, light colour+ambient, background,
+# then per object: object->world 3×4 and world->object 3×4.
+FRAME_LAYOUT = {
+    "FR_CAM": 0,
+    "FR_INTR": 3,
+    "FR_EYE": 4,
+    "FR_LIGHT": 5,
+    "FR_LIGHT_COLOR": 6,
+    "FR_BACKGROUND": 7,
+    "FR_OBJ": 8,
+    "FR_OBJ_STRIDE": 6,
+}
+
+
+# {{{ meshes
+
+
+@dataclass
+class Mesh:
+    vertices: np.ndarray  # (V, 3) float32, object space
+    normals: np.ndarray  # (V, 3) float32, unit
+    triangles: np.ndarray  # (F, 3) int32
+
+
+def _o3d():
+    import open3d as o3d  # imported late: it costs ~1 s and prints on import failures
+
+    return o3d
+
+
+def _primitive(kind: str, tbl: Table) -> Any:
+    o3d = _o3d()
+    if kind == "plane":
+        w, h = tbl.vec("size", 2, default=[2, 2])
+        if w <= 0 or h <= 0:
+            raise WorkbenchError("must be positive", file=tbl.file, field=tbl.path("size"))
+        v = np.array([[-w / 2, -h / 2, 0], [w / 2, -h / 2, 0], [w / 2, h / 2, 0], [-w / 2, h / 2, 0]])
+        m = o3d.geometry.TriangleMesh(
+            o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(np.array([[0, 1, 2], [0, 2, 3]]))
+        )
+        return m
+    if kind == "box":
+        sx, sy, sz = tbl.vec("size", 3, default=[1, 1, 1])
+        m = o3d.geometry.TriangleMesh.create_box(sx, sy, sz)
+        m.translate([-sx / 2, -sy / 2, -sz / 2])
+        return m
+    if kind == "sphere":
+        r = tbl.num("radius", default=1.0, lo=1e-6)
+        return o3d.geometry.TriangleMesh.create_sphere(r, resolution=tbl.int("resolution", default=40, lo=4, hi=400))
+    if kind == "cylinder":
+        r = tbl.num("radius", default=0.5, lo=1e-6)
+        h = tbl.num("height", default=1.0, lo=1e-6)
+        return o3d.geometry.TriangleMesh.create_cylinder(r, h, resolution=tbl.int("resolution", default=40, lo=3, hi=400))
+    r1 = tbl.num("radius", default=1.0, lo=1e-6)
+    r2 = tbl.num("tube_radius", default=0.3, lo=1e-6)
+    return o3d.geometry.TriangleMesh.create_torus(r1, r2)
+
+
+def load_mesh(spec: str, tbl: Table, base: Path | None) -> Mesh:
+    """A primitive by name, or a mesh file read with Open3D (relative to the scene file)."""
+    o3d = _o3d()
+    if spec in PRIMITIVES:
+        m = _primitive(spec, tbl)
+    else:
+        path = Path(spec)
+        if not path.is_absolute() and base is not None:
+            path = base / path
+        if not path.exists():
+            raise WorkbenchError(f"mesh file '{path}' not found", file=tbl.file, field=tbl.path("mesh"))
+        m = o3d.io.read_triangle_mesh(str(path))
+        if len(m.triangles) == 0:
+            raise WorkbenchError(
+                f"mesh file '{path}' has no triangles (unreadable or empty)", file=tbl.file, field=tbl.path("mesh")
+            )
+    v = np.asarray(m.vertices, np.float64)
+    f = np.asarray(m.triangles, np.int64)
+    if not np.all(np.isfinite(v)):
+        raise WorkbenchError("mesh has non-finite vertices", file=tbl.file, field=tbl.path("mesh"))
+    # Degenerate (zero-area) triangles are dropped: they can never be hit and their normal is undefined.
+    area2 = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    f = f[area2 > 1e-12 * max(1.0, float(np.abs(v).max()) ** 2)]
+    if len(f) == 0:
+        raise WorkbenchError("mesh has only degenerate triangles", file=tbl.file, field=tbl.path("mesh"))
+    m.triangles = o3d.utility.Vector3iVector(f)
+    m.compute_vertex_normals()
+    n = np.asarray(m.vertex_normals, np.float64)
+    return Mesh(v.astype(np.float32), n.astype(np.float32), f.astype(np.int32))
+
+
+# }}}
+
+
+@dataclass
+class SceneObject:
+    name: str
+    mesh: Mesh
+    material: str
+    params: np.ndarray  # (8,) float32, material parameters in the order of MATERIALS
+    rest: np.ndarray  # 4×4 object->world at rest
+    motion: Motion
+
+
+@dataclass
+class Light:
+    position: np.ndarray
+    color: np.ndarray
+    motion: Motion
+
+
+@dataclass
+class Camera:
+    eye: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+    fov_y: float
+    motion: Motion
+
+
+@dataclass
+class Scene:
+    name: str
+    objects: list[SceneObject]
+    lights: list[Light]
+    camera: Camera
+    background: np.ndarray
+    ambient: float
+    source: Any = None  # the file path or "<dict>"
+    raw: dict[str, Any] = field(default_factory=dict)
+    _rc_cache: tuple[int, Any] | None = None
+
+    # {{{ loading
+
+    @staticmethod
+    def load(path: str | Path) -> "Scene":
+        p = Path(path)
+        return Scene.from_dict(read_table(p), file=p, base=p.parent)
+
+    @staticmethod
+    def from_dict(data: dict[str, Any], file: object = "<dict>", base: Path | None = None) -> "Scene":
+        root = Table(data, file)
+        root.reject_unknown({"scene", "camera", "objects", "lights"})
+        head = root.table("scene", default={}) or Table({}, file, "scene")
+        head.reject_unknown({"name", "background", "ambient", "dynamic_shading"})
+        cam_t = root.table("camera")
+        camera = Scene.parse_camera(cam_t)
+        objects = []
+        for ot in root.list_of_tables("objects", min_len=1):
+            ot.reject_unknown(
+                {"name", "mesh", "size", "radius", "tube_radius", "height", "resolution", "material", "params",
+                 "translate", "rotate_deg", "scale", "motion"}
+            )
+            mat = ot.str("material")
+            if mat not in MATERIALS:
+                raise WorkbenchError(
+                    f"unknown shader '{mat}' (one of {', '.join(sorted(MATERIALS))})", file=file, field=ot.path("material")
+                )
+            params = material_params(mat, ot.table("params", default={}))
+            rest = np.eye(4)
+            s = ot.num("scale", default=1.0, lo=1e-9)
+            rest[:3, :3] = euler_matrix(ot.vec("rotate_deg", 3, default=[0, 0, 0])) * s
+            rest[:3, 3] = ot.vec("translate", 3, default=[0, 0, 0])
+            objects.append(
+                SceneObject(
+                    name=ot.str("name", default=f"object{len(objects)}"),
+                    mesh=load_mesh(ot.str("mesh"), ot, base),
+                    material=mat,
+                    params=params,
+                    rest=rest,
+                    motion=Motion.parse(ot.table("motion", default=None), "object"),
+                )
+            )
+        lights = []
+        for lt in root.list_of_tables("lights", default=[]):
+            lt.reject_unknown({"position", "color", "motion"})
+            lights.append(
+                Light(lt.vec("position", 3), lt.vec("color", 3, default=[1, 1, 1]),
+                      Motion.parse(lt.table("motion", default=None), "light"))
+            )
+        if len(lights) > 1:
+            raise WorkbenchError("at most one light is supported", file=file, field="lights")
+        if not lights:  # a headlight-free default: one white light above the camera
+            lights.append(Light(camera.eye + np.array([0.0, 2.0, 0.0]), np.ones(3), Motion("light", "static", {})))
+        bg = head.vec("background", 3, default=[0.05, 0.05, 0.08])
+        scene = Scene(
+            name=head.str("name", default=Path(str(file)).stem),
+            objects=objects,
+            lights=lights,
+            camera=camera,
+            background=bg,
+            ambient=head.num("ambient", default=0.15, lo=0.0, hi=1.0),
+            source=file,
+            raw=data,
+        )
+        if head.has("dynamic_shading"):
+            scene._dynamic_override = head.bool("dynamic_shading")
+        return scene
+
+    @staticmethod
+    def parse_camera(cam_t: Table) -> Camera:
+        cam_t.reject_unknown({"eye", "target", "up", "fov_y", "motion"})
+        eye = cam_t.vec("eye", 3)
+        target = cam_t.vec("target", 3)
+        if np.linalg.norm(target - eye) < 1e-9:
+            raise WorkbenchError("eye and target coincide", file=cam_t.file, field=cam_t.path("target"))
+        up = cam_t.vec("up", 3, default=[0, 1, 0], nonzero=True)
+        if np.linalg.norm(np.cross(target - eye, up)) < 1e-9 * np.linalg.norm(target - eye):
+            raise WorkbenchError("up is parallel to the view direction", file=cam_t.file, field=cam_t.path("up"))
+        return Camera(eye, target, up, cam_t.num("fov_y", default=40.0, lo=1.0, hi=170.0),
+                      Motion.parse(cam_t.table("motion", default=None), "camera"))
+
+    def with_camera(self, cam_t: Table) -> "Scene":
+        """The same scene seen along another camera path (a session may override the camera)."""
+        data = dict(self.raw)
+        data["camera"] = cam_t.data
+        out = Scene(self.name, self.objects, self.lights, Scene.parse_camera(cam_t), self.background,
+                    self.ambient, self.source, data)
+        if hasattr(self, "_dynamic_override"):
+            out._dynamic_override = self._dynamic_override
+        return out
+
+    # }}}
+
+    # {{{ frame t as a pure function
+
+    def object_to_world(self, o: int, t: float) -> np.ndarray:
+        obj = self.objects[o]
+        return obj.motion.rigid(t) @ obj.rest
+
+    def light_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        light = self.lights[0]
+        m = light.motion.rigid(t)
+        return m[:3, :3] @ light.position + m[:3, 3], light.color
+
+    def view(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(world->camera 3×4 in OpenCV axes: x right, y down, z forward; eye position)."""
+        c = self.camera
+        eye, target, up = c.motion.camera(t, c.eye, c.target, c.up)
+        fwd = target - eye
+        fwd = fwd / np.linalg.norm(fwd)
+        right = np.cross(fwd, up)
+        nr = np.linalg.norm(right)
+        if nr < 1e-9:
+            raise WorkbenchError(f"camera looks along its up vector at frame {t}", file=self.source, field="camera.up")
+        right /= nr
+        down = np.cross(fwd, right)
+        r = np.stack([right, down, fwd])
+        return np.concatenate([r, (-r @ eye)[:, None]], axis=1), eye
+
+    def intrinsics(self, width: int, height: int) -> np.ndarray:
+        fy = 0.5 * height / math.tan(math.radians(self.camera.fov_y) / 2)
+        return np.array([[fy, 0, width / 2], [0, fy, height / 2], [0, 0, 1]])
+
+    def frame_record(self, t: float, width: int, height: int) -> np.ndarray:
+        """Everything a kernel needs to know about frame t, as float4 rows (FRAME_LAYOUT)."""
+        n = len(self.objects)
+        L = FRAME_LAYOUT
+        rec = np.zeros((L["FR_OBJ"] + L["FR_OBJ_STRIDE"] * n, 4), np.float64)
+        w2c, eye = self.view(t)
+        k = self.intrinsics(width, height)
+        rec[0:3] = w2c
+        rec[L["FR_INTR"]] = [k[0, 0], k[1, 1], k[0, 2], k[1, 2]]
+        rec[L["FR_EYE"], :3] = eye
+        lp, lc = self.light_at(t)
+        rec[L["FR_LIGHT"], :3] = lp
+        rec[L["FR_LIGHT_COLOR"], :3] = lc
+        rec[L["FR_LIGHT_COLOR"], 3] = self.ambient
+        rec[L["FR_BACKGROUND"], :3] = self.background
+        for o in range(n):
+            m = self.object_to_world(o, t)
+            base = L["FR_OBJ"] + L["FR_OBJ_STRIDE"] * o
+            rec[base : base + 3] = m[:3]
+            rec[base + 3 : base + 6] = np.linalg.inv(m)[:3]
+        return rec.astype(np.float32)
+
+    def raycasting_scene(self, t: int) -> Any:
+        """Open3D RaycastingScene of the world-space meshes at frame t (geometry id = object index)."""
+        if self._rc_cache is not None and self._rc_cache[0] == t:
+            return self._rc_cache[1]
+        o3d = _o3d()
+        rc = o3d.t.geometry.RaycastingScene()
+        for o, obj in enumerate(self.objects):
+            m = self.object_to_world(o, t)
+            vw = (obj.mesh.vertices.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+            gid = rc.add_triangles(o3d.core.Tensor(vw), o3d.core.Tensor(obj.mesh.triangles.astype(np.uint32)))
+            assert gid == o, "Open3D geometry ids are expected in insertion order"
+        self._rc_cache = (t, rc)
+        return rc
+
+    @property
+    def dynamic_shading(self) -> bool:
+        """Does shading at a fixed surface point change over time (§6)? Then residuals are needed."""
+        if hasattr(self, "_dynamic_override"):
+            return bool(self._dynamic_override)
+        if any(not light.motion.is_static for light in self.lights):
+            return True
+        if any(not o.motion.is_static for o in self.objects):
+            return True  # a moving object turns under a fixed light
+        view_dependent = any(MATERIALS[o.material].specular(o.params) > 0 for o in self.objects)
+        return view_dependent and not self.camera.motion.is_static
+
+    def digest(self) -> str:
+        """A stable hash of the scene data (for the ground-truth cache)."""
+        blob = json.dumps(self.raw, sort_keys=True, default=str).encode()
+        for obj in self.objects:
+            blob += obj.mesh.vertices.tobytes() + obj.mesh.triangles.tobytes()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    # }}}

@@ -1,0 +1,114 @@
+"""Sessions: everything a run needs, in one TOML/JSON file (SPEC §9).
+
+    [session]
+    version = 1
+    scene = "scenes/brick.toml"      # relative to this file
+    size = [512, 384]
+    frames = 60                      # frames 0..59 (or start = 10 to begin later)
+    methods = ["noaa", "jittered", "ss2", "ss3", "ss4"]
+    seed = 0
+    quality_every = 4                # PSNR/SSIM on frames t % quality_every == 0 (the same for every method)
+    gt_samples = 256
+
+    [camera]                          # optional: replaces the scene's camera path
+    ...
+    [params.jittered]                 # optional per-method parameters
+    alpha = 0.2
+
+A scene file given where a session is expected runs with the defaults below.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from workbench.errors import WorkbenchError
+from workbench.methods import DEFAULT_METHODS, method_class
+from workbench.render import check_size
+from workbench.scene import Scene
+from workbench.schema import Table, read_table
+
+SESSION_VERSION = 1
+
+
+@dataclass
+class Session:
+    scene: Scene
+    size: tuple[int, int] = (256, 192)
+    start: int = 0
+    frames: int = 16
+    methods: list[str] = field(default_factory=lambda: list(DEFAULT_METHODS))
+    params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    seed: int = 0
+    quality_every: int = 1
+    gt_samples: int = 256
+    source: Any = None
+
+    @property
+    def frame_range(self) -> range:
+        return range(self.start, self.start + self.frames)
+
+
+def check_methods(keys: list[str], params: dict[str, dict[str, Any]], file: object, field_name: str) -> None:
+    if not keys:
+        raise WorkbenchError("needs at least one method", file=file, field=field_name)
+    for k in keys:
+        cls, _ = method_class(k, file=file, field=field_name)
+        cls.check_params(params.get(k, {}), file=file, prefix=f"params.{k}.")
+    for k in params:
+        method_class(k, file=file, field=f"params.{k}")
+
+
+def load(path: str | Path) -> Session:
+    """A session file, or a scene file run with the default session settings."""
+    p = Path(path)
+    data = read_table(p)
+    if "session" not in data:
+        return Session(scene=Scene.from_dict(data, file=p, base=p.parent), source=p)
+    root = Table(data, p)
+    root.reject_unknown({"session", "camera", "params"})
+    s = root.table("session")
+    s.reject_unknown({"version", "scene", "size", "frames", "start", "methods", "seed", "quality_every",
+                      "gt_samples", "name", "description"})
+    version = s.int("version")
+    if version != SESSION_VERSION:
+        raise WorkbenchError(f"unsupported session version {version} (this workbench reads {SESSION_VERSION})",
+                             file=p, field="session.version")
+    scene_path = Path(s.str("scene"))
+    if not scene_path.is_absolute():
+        scene_path = p.parent / scene_path
+    if not scene_path.exists():
+        raise WorkbenchError(f"scene file '{scene_path}' not found", file=p, field="session.scene")
+    scene = Scene.load(scene_path)
+    cam = root.table("camera", default=None)
+    if cam is not None:
+        scene = scene.with_camera(cam)
+    size_v = s.vec("size", 2, default=[256, 192])
+    if any(v != int(v) for v in size_v):
+        raise WorkbenchError("must be two integers", file=p, field="session.size")
+    size = (int(size_v[0]), int(size_v[1]))
+    check_size(*size, file=p, field="session.size")
+    methods = data["session"].get("methods", list(DEFAULT_METHODS))
+    if not isinstance(methods, list) or not all(isinstance(m, str) for m in methods):
+        raise WorkbenchError("must be a list of method names", file=p, field="session.methods")
+    params_t = root.table("params", default={})
+    params: dict[str, dict[str, Any]] = {}
+    for k, v in params_t.data.items():
+        if not isinstance(v, dict):
+            raise WorkbenchError("must be a table", file=p, field=f"params.{k}")
+        params[k] = dict(v)
+    check_methods(methods, params, p, "session.methods")
+    return Session(
+        scene=scene,
+        size=size,
+        start=s.int("start", default=0, lo=0),
+        frames=s.int("frames", default=16, lo=1, hi=100_000),
+        methods=methods,
+        params=params,
+        seed=s.int("seed", default=0, lo=0),
+        quality_every=s.int("quality_every", default=1, lo=1),
+        gt_samples=s.int("gt_samples", default=256, lo=1, hi=65536),
+        source=p,
+    )
