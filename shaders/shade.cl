@@ -4,6 +4,7 @@
 //        r_material (int per object: MaterialInfo.id), r_params (8 floats per object)
 // writes rw_color (float4: rgb, w = depth_view; background colour and depth 0 on a miss)
 // Static layer: material_<name>() (albedo, bump); dynamic layer: lighting() at frame t.
+// Built with -DSINGLE_MATERIAL=id when every object of the scene has the same material.
 
 #include "common/frame.cl"
 #include "materials.cl"
@@ -21,12 +22,12 @@ __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_o
     }
     Material m;
     __global const float* prm = r_params + 8 * o;
-    switch (r_material[o]) {
-        case 0: material_brick(P.xyz, N.xyz, prm, &m); break;
-        case 1: material_marble_checker(P.xyz, N.xyz, prm, &m); break;
-        case 2: material_wood(P.xyz, N.xyz, prm, &m); break;
-        default: material_voronoi(P.xyz, N.xyz, prm, &m); break;
-    }
+#ifdef SINGLE_MATERIAL
+    // One material in the scene: no per-sample switch, so PoCL vectorizes the work-group loop.
+    material_static(SINGLE_MATERIAL, P.xyz, N.xyz, prm, &m);
+#else
+    material_static(r_material[o], P.xyz, N.xyz, prm, &m);
+#endif
     float3 pw = obj_to_world(r_frame, o, P.xyz);
     float3 eye = r_frame[FR_EYE].xyz;
     float3 nw = normal_to_world(r_frame, o, m.normal);

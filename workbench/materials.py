@@ -29,14 +29,16 @@ class MaterialInfo:
 
 
 MATERIALS: dict[str, MaterialInfo] = {
-    "brick": MaterialInfo(0, (("scale", 4.0), ("mortar", 0.08), ("pits", 0.5), ("bump", 1.0),
-                              ("seed", 0.0), ("ks", 0.0), ("shininess", 32.0)), "ks"),
-    "marble_checker": MaterialInfo(1, (("scale", 1.0), ("veins", 6.0), ("turbulence", 4.0),
-                                       ("ks", 0.3), ("shininess", 48.0)), "ks"),
-    "wood": MaterialInfo(2, (("scale", 1.0), ("rings", 12.0), ("grain", 1.0), ("ks", 0.15),
-                             ("shininess", 24.0)), "ks"),
-    "voronoi": MaterialInfo(3, (("scale", 4.0), ("groove", 0.1), ("bump", 1.0), ("seed", 0.0),
-                                ("ks", 0.5), ("shininess", 40.0)), "ks"),
+    # Defaults suit a wall of 8×6 object units seen at 512×384; the tables in shaders/materials.cl
+    # say what each parameter means.
+    "brick": MaterialInfo(0, (("scale", 10.0), ("aspect", 0.5), ("mortar", 0.08), ("pits", 0.3),
+                              ("bump", 1.0), ("seed", 0.0), ("variation", 1.0), ("ks", 0.25)), "ks"),
+    "marble_checker": MaterialInfo(1, (("scale", 1.0), ("veins", 2.0), ("turbulence", 3.0), ("bump", 1.0),
+                                       ("seed", 0.0), ("grout", 0.02), ("contrast", 0.85), ("ks", 0.6)), "ks"),
+    "wood": MaterialInfo(2, (("scale", 6.0), ("distortion", 0.5), ("grain", 24.0), ("bump", 1.0),
+                             ("seed", 0.0), ("axis", 1.0), ("grain_amt", 0.4), ("ks", 0.3)), "ks"),
+    "voronoi": MaterialInfo(3, (("scale", 6.0), ("jitter", 0.9), ("groove", 0.12), ("bump", 1.0),
+                                ("seed", 0.0), ("variation", 1.0), ("roughness", 0.5), ("ks", 0.5)), "ks"),
 }
 
 

@@ -69,7 +69,11 @@ class Renderer:
         self.d_material = g.to_device(np.asarray([MATERIALS[o.material].id for o in scene.objects], np.int32))
         self.d_params = g.to_device(np.concatenate([o.params for o in scene.objects]).astype(np.float32))
         self.k_surface = g.kernel("surface.cl", "surface", self.defines)
-        self.k_shade = g.kernel("shade.cl", "shade", self.defines)
+        shade_defines = dict(self.defines)
+        kinds = {MATERIALS[o.material].id for o in scene.objects}
+        if len(kinds) == 1:
+            shade_defines["SINGLE_MATERIAL"] = kinds.pop()
+        self.k_shade = g.kernel("shade.cl", "shade", shade_defines)
         self._frames: dict[int, cla.Array] = {}
         self.rays_cast = 0
         self.shader_evals = 0

@@ -26,13 +26,19 @@ inline float4 bilinear_half4(__global const half* buf, int width, int height, fl
     return mix(mix(a, b, f.x), mix(c, d, f.x), f.y);
 }
 
-// The four texels' smallest depth: 0 marks background, which never reprojects.
-inline float min_depth4(__global const half* buf, int width, int height, float2 u) {
+// Bilinear fetch that also returns the four texels' smallest depth: 0 marks a texel never
+// written or background, which never reprojects.
+inline float4 bilinear_half4_min_depth(__global const half* buf, int width, int height, float2 u,
+                                       float* min_depth) {
     float2 q = floor(u);
+    float2 f = u - q;
     int x = (int)q.x, y = (int)q.y;
-    float d0 = texel_half4(buf, width, height, x, y).w, d1 = texel_half4(buf, width, height, x + 1, y).w;
-    float d2 = texel_half4(buf, width, height, x, y + 1).w, d3 = texel_half4(buf, width, height, x + 1, y + 1).w;
-    return fmin(fmin(d0, d1), fmin(d2, d3));
+    float4 a = texel_half4(buf, width, height, x, y);
+    float4 b = texel_half4(buf, width, height, x + 1, y);
+    float4 c = texel_half4(buf, width, height, x, y + 1);
+    float4 d = texel_half4(buf, width, height, x + 1, y + 1);
+    *min_depth = fmin(fmin(a.w, b.w), fmin(c.w, d.w));
+    return mix(mix(a, b, f.x), mix(c, d, f.x), f.y);
 }
 
 #endif

@@ -72,29 +72,48 @@ inline int depth_matches(float depth_expected, float depth_stored, float rel_tol
     return fabs(depth_expected - depth_stored) <= rel_tol * fabs(depth_expected);
 }
 
-// J = d pi_prev / d x at screen position px_now, for the surface through p_obj with normal n_obj.
-// Exact for the tangent plane: rays through px_now +- h hit the plane (closed form), those points
-// are carried to fr_prev and projected; central differences of that map give J (rows: dx', dy').
-inline float4 reproject_jacobian(__global const float4* fr_now, __global const float4* fr_prev,
-                                 int o, float3 p_obj, float3 n_obj, float2 px_now) {
-    const float h = 0.5f;
+// Jacobian of pi_prev (eq. 15), analytic. The surface is its tangent plane at the hit: a ray
+// through px_now + dx hits the plane at P + dP, dP/dx = u (I - d n^T / (n.d)) dd/dx (u: ray
+// parameter, d: ray direction, dd/dx = R^T K^-1 e_x); dP is carried to fr_prev by the object's
+// motion and projected with the derivative of the pinhole projection.
+
+// Object-space surface tangents per unit screen x and per unit screen y at frame fr_now.
+inline void surface_tangents(__global const float4* fr_now, int o, float3 p_obj, float3 n_obj,
+                             float2 px_now, float3* t_x, float3* t_y) {
     float3 pw = obj_to_world(fr_now, o, p_obj);
     float3 nw = normal_to_world(fr_now, o, n_obj);
-    float3 eye = fr_now[FR_EYE].xyz;
-    float plane = dot(nw, pw - eye);
-    float2 offs[4] = {(float2)(h, 0.0f), (float2)(-h, 0.0f), (float2)(0.0f, h), (float2)(0.0f, -h)};
-    float2 s[4];
-    for (int i = 0; i < 4; ++i) {
-        float3 d = ray_dir(fr_now, px_now + offs[i]);
-        float denom = dot(nw, d);
-        // A grazing ray never meets the plane: fall back to the point itself (J shrinks, r_k is clamped later).
-        float u = (fabs(denom) > 1e-12f) ? plane / denom : 0.0f;
-        float3 q = (fabs(denom) > 1e-12f && u > 0.0f) ? eye + u * d : pw;
-        s[i] = reproject(fr_prev, o, world_to_obj(fr_now, o, q)).xy;
-    }
-    float2 jx = (s[0] - s[1]) / (2.0f * h);
-    float2 jy = (s[2] - s[3]) / (2.0f * h);
-    return (float4)(jx.x, jy.x, jx.y, jy.y);  // (J00, J01, J10, J11)
+    float3 d = ray_dir(fr_now, px_now);
+    float denom = dot(nw, d);
+    // A grazing ray: keep the sign, bound the magnitude (the footprint is clamped later).
+    if (fabs(denom) < 1e-6f) denom = denom < 0.0f ? -1e-6f : 1e-6f;
+    float u = dot(nw, pw - fr_now[FR_EYE].xyz) / denom;
+    float4 k = fr_now[FR_INTR];
+    float3 ddx = fr_now[FR_CAM + 0].xyz / k.x, ddy = fr_now[FR_CAM + 1].xyz / k.y;
+    float3 dpx = u * (ddx - d * (dot(nw, ddx) / denom));
+    float3 dpy = u * (ddy - d * (dot(nw, ddy) / denom));
+    __global const float4* inv = fr_now + FR_OBJ + FR_OBJ_STRIDE * o + 3;
+    *t_x = linear3(inv, dpx);
+    *t_y = linear3(inv, dpy);
+}
+
+// J = d pi_prev / d x_now as (J00, J01, J10, J11), rows: d x', d y'.
+inline float4 jacobian_in(__global const float4* fr_prev, int o, float3 p_obj, float3 t_x, float3 t_y) {
+    __global const float4* model = fr_prev + FR_OBJ + FR_OBJ_STRIDE * o;
+    float3 pc = affine3(fr_prev + FR_CAM, affine3(model, p_obj));
+    float3 cx = linear3(fr_prev + FR_CAM, linear3(model, t_x));
+    float3 cy = linear3(fr_prev + FR_CAM, linear3(model, t_y));
+    float4 k = fr_prev[FR_INTR];
+    float iz = (fabs(pc.z) > 1e-20f) ? 1.0f / pc.z : 0.0f;
+    float2 jx = (float2)(k.x * iz * (cx.x - pc.x * iz * cx.z), k.y * iz * (cx.y - pc.y * iz * cx.z));
+    float2 jy = (float2)(k.x * iz * (cy.x - pc.x * iz * cy.z), k.y * iz * (cy.y - pc.y * iz * cy.z));
+    return (float4)(jx.x, jy.x, jx.y, jy.y);
+}
+
+inline float4 reproject_jacobian(__global const float4* fr_now, __global const float4* fr_prev,
+                                 int o, float3 p_obj, float3 n_obj, float2 px_now) {
+    float3 t_x, t_y;
+    surface_tangents(fr_now, o, p_obj, n_obj, px_now, &t_x, &t_y);
+    return jacobian_in(fr_prev, o, p_obj, t_x, t_y);
 }
 
 // }}}

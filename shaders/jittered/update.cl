@@ -26,8 +26,9 @@ __kernel void jittered_update(__global const float4* r_sample, __global const fl
         float3 sp = reproject(r_frame_prev, o, P.xyz);  // pi_{t-1}(p)
         if (in_frustum(sp, width, height)) {
             float2 u = sp.xy - 0.5f;
-            prev = bilinear_half4(r_history, width, height, u);
-            ok = min_depth4(r_history, width, height, u) > 0.0f && depth_matches(sp.z, prev.w, depth_tol);
+            float min_depth;
+            prev = bilinear_half4_min_depth(r_history, width, height, u, &min_depth);
+            ok = min_depth > 0.0f && depth_matches(sp.z, prev.w, depth_tol);
         }
     }
     float a = ok ? alpha : 1.0f;  // alpha = 1 where reprojection fails

@@ -6,6 +6,7 @@ import re
 from typing import Any
 
 from workbench.errors import WorkbenchError
+from workbench.methods.amortized import AmortizedSupersampling
 from workbench.methods.base import FrameOutput, Method, Param
 from workbench.methods.jittered import JitteredReprojection
 from workbench.methods.noaa import NoAA
@@ -15,6 +16,7 @@ from workbench.render import Renderer
 METHODS: dict[str, type[Method]] = {
     "noaa": NoAA,
     "jittered": JitteredReprojection,
+    "amortized": AmortizedSupersampling,
 }
 DEFAULT_METHODS = ["noaa", "jittered", "ss2", "ss3", "ss4"]
 

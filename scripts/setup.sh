@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Set up everything the workbench needs on a fresh Debian machine: the system libraries the
+# Python wheels link against, then a venv in .venv with the project installed (editable).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# Open3D (open3d-cpu) links libusb-1.0, libEGL, libGL, libX11; xvfb and the xcb libraries serve
+# the window tests of the desktop workbench.
+PKGS="libusb-1.0-0 libegl1 libgl1 libx11-6"
+missing=""
+for p in $PKGS; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+done
+if [ -n "$missing" ]; then
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq $missing >/dev/null
+fi
+
+PY=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -e ".[test]"

@@ -1,0 +1,91 @@
+// Pass "update": amortized supersampling steps 2 (blend), 3 (output) and 4 (N), with the
+// adaptive alpha of eq. 21/26 (§5.1, §5.2, §5.3, §6.2).
+//
+// reads  r_sample (float4 s_t), r_n_quad (float4, w = depth_view at the quadrant center),
+//        r_b_tilde, r_f_tilde, r_fail, r_aux (from pass "gather"),
+//        r_extra (float4 adaptive samples, §5.3), r_extra_base (int: first extra sample of the
+//        pixel, in bit order of its fail mask; -1 if none),
+//        r_alpha_slice (float n_v×n_v: alpha_tau_b(v_x, v_y) at this run's tau_b, from the
+//        64^3 table of workbench.alpha_table), r_eps_hat (float, DYNAMIC only)
+// writes rw_buffers plane i(t) in place (half4: eq. 12 result, a = depth_view at frame t),
+//        rw_n_next (uchar N_t, eq. 8), rw_color (float4 f_t, eq. 20),
+//        rw_alpha (float alpha_t = min(1, K max(...)), rw_evals (uchar: 1 + extra evaluations)
+// In-place writing of b_i(t) is safe: every read of the buffers happened in pass "gather".
+
+#define K 4
+
+// Bilinear lookup of alpha_tau_b over v in [0, 1]^2 (axes of n_v samples, both ends included).
+inline float alpha_tau_b(__global const float* slice, int n_v, float2 v) {
+    float2 u = clamp(v, 0.0f, 1.0f) * (float)(n_v - 1);
+    float2 q = floor(u);
+    float2 f = u - q;
+    int x0 = min((int)q.x, n_v - 1), y0 = min((int)q.y, n_v - 1);
+    int x1 = min(x0 + 1, n_v - 1), y1 = min(y0 + 1, n_v - 1);
+    float a = slice[y0 * n_v + x0], b = slice[y0 * n_v + x1];
+    float c = slice[y1 * n_v + x0], d = slice[y1 * n_v + x1];
+    return mix(mix(a, b, f.x), mix(c, d, f.x), f.y);
+}
+
+__kernel void update(__global const float4* r_sample, __global const float4* r_n_quad,
+                     __global const float4* r_b_tilde, __global const float4* r_f_tilde,
+                     __global const uchar* r_fail, __global const float4* r_aux,
+                     __global const float4* r_extra, __global const int* r_extra_base,
+                     __global const float* r_alpha_slice, int n_v,
+                     __global const float* r_eps_hat, float tau_e,
+                     int width, int height, int i_t,
+                     __global half* rw_buffers, __global uchar* rw_n_next, __global float4* rw_color,
+                     __global float* rw_alpha, __global uchar* rw_evals) {
+    int x = get_global_id(0), y = get_global_id(1);
+    int p = y * width + x;
+    int npx = width * height;
+    float4 s = r_sample[p];
+    float4 bt = r_b_tilde[p];
+    float4 aux = r_aux[p];
+    float n_prev = aux.z;
+
+    // alpha (eq. 21, 26): a per-pixel rate in units of 1/(N+1); the buffer blend is K times it.
+    float rate = 1.0f;  // no valid history at the quadrant center: first sight, alpha = 1, N = 1 (§4.2.1)
+    if (bt.w > 0.0f && n_prev > 0.0f) {
+        rate = fmax(1.0f / (n_prev + 1.0f), alpha_tau_b(r_alpha_slice, n_v, aux.xy));
+#ifdef DYNAMIC
+        float eps = fabs(r_eps_hat[p]);
+        float a_eps = eps > tau_e ? 1.0f - tau_e / eps : 0.0f;  // eq. 27
+        rate = fmax(rate, a_eps);
+#endif
+        rate = fmin(rate, 1.0f);
+    }
+    float alpha = fmin(1.0f, (float)K * rate);
+
+    // Step 2 (eq. 12): update b_i(t) in place, depth at the quadrant center of frame t.
+    float3 b_new = alpha * s.xyz + (1.0f - alpha) * bt.xyz;
+    vstore_half4((float4)(b_new, r_n_quad[p].w), p, rw_buffers + (size_t)i_t * npx * 4);
+
+    // Step 3 (eq. 20) with the adaptive samples standing in for the buffers that failed (§5.3).
+    float4 ft = r_f_tilde[p];
+    uchar fail = r_fail[p];
+    int n_fail = popcount((uint)fail);
+    int n_ok = K - n_fail;
+    float w_extra = (n_ok > 0 && ft.w > 0.0f) ? ft.w / (float)n_ok : 1.0f;
+    int base = r_extra_base[p];
+    float3 acc = ft.xyz;
+    float wsum = ft.w;
+    if (base >= 0) {
+        for (int j = 0; j < n_fail; ++j) {
+            acc += w_extra * r_extra[base + j].xyz;
+            wsum += w_extra;
+        }
+    }
+    float3 f = s.xyz;
+    if (wsum > 0.0f) {
+        float3 f_tilde = acc / wsum;
+        f = (alpha / (float)K) * s.xyz + (1.0f - alpha / (float)K) * f_tilde;
+    }
+    rw_color[p] = (float4)(f, 1.0f);
+
+    // Step 4 (eq. 8): N_t = (a^2 + (1 - a)^2 / N_{t-1})^-1 with the per-pixel rate a.
+    float n_next = 1.0f;
+    if (rate < 1.0f && n_prev > 0.0f) n_next = 1.0f / (rate * rate + (1.0f - rate) * (1.0f - rate) / n_prev);
+    rw_n_next[p] = (uchar)clamp(rint(n_next), 1.0f, 255.0f);
+    rw_alpha[p] = alpha;
+    rw_evals[p] = (uchar)(1 + (base >= 0 ? n_fail : 0));
+}

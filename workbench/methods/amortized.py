@@ -1,0 +1,173 @@
+"""`amortized`: amortized supersampling, complete (Yang et al. 2009, §4–§6; SPEC §6.4).
+
+Per frame t (i = i(t) from the irregular sequence of §5.2, or round-robin):
+
+1. rays at the pixel centers x_c, the quadrant centers x_q = x_c + φ_i and the jittered sample
+   positions x_q + g_t (g Gaussian, σ = 0.2575); the sample is shaded (step 1);
+2. pass "gather" (shaders/amortized/gather.cl): reverse reprojection of x_q and x_c into each of
+   the K = 4 subpixel buffers at the frame τ_k it was last written (eq. 14), tent weights with the
+   Jacobian footprint r_k (eq. 13, 15, 17) as one bilinear fetch per buffer (eq. 18, 19), depth and
+   frustum tests, the failure mask, the fractional velocity and N_{t-1}[π_{t-1}(p)];
+3. adaptive evaluation (§5.3): one more shader evaluation at x_c + φ_k + g for every buffer k that
+   failed in step 3 (1 to 5 evaluations per pixel: the eval map);
+4. pass "residual" (§6, only when the scene's shading changes over time): e_min and its 7×7 box;
+5. pass "update": α = min(1, K·max(1/(N+1), α_τb(v), α_τε)) (eq. 21, 26, 27), the blend into
+   b_i (eq. 12), the output (eq. 20) and N (eq. 8).
+
+State at the paper's precision (§7): 4 half-float RGBA buffers (colour + view depth) = 32 B/px,
+N in two 8-bit ping-pong buffers = 2 B/px, and, only for dynamic shading, the 4 residuals in one
+signed 8-bit RGBA buffer = 4 B/px.
+
+| parameter  | default     | meaning                                                           |
+|------------|-------------|-------------------------------------------------------------------|
+| tau_b      | 0.2         | blur threshold on σ² + μ² of the sample distribution, px² (§5.2)  |
+| tau_e      | 0.02        | residual threshold (§6.2), in colour units                        |
+| order      | irregular   | update sequence: `irregular` (§5.2) or `round_robin`              |
+| residual   | auto        | `auto`: only if shading changes (§6); `on` / `off` to force       |
+| adaptive   | on          | adaptive evaluation on failed reprojection (§5.3): `on` / `off`   |
+| depth_tol  | 0.01        | relative depth tolerance of the reprojection test                 |
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from workbench import rng
+from workbench.alpha_table import SIGMA_JITTER, load as load_alpha_table, update_index
+from workbench.methods.base import Method, Param
+
+K = 4
+PHI = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]], np.float32)  # SPEC §11
+
+_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.int32)
+
+
+class AmortizedSupersampling(Method):
+    key = "amortized"
+    PARAMS = {
+        "tau_b": Param(0.2, "blur threshold on sigma^2 + mu^2 (px^2), §5.2", lo=0.0, hi=10.0),
+        "tau_e": Param(0.02, "residual threshold, §6.2", lo=0.0, hi=1.0),
+        "order": Param("irregular", "update sequence", choices=("irregular", "round_robin")),
+        "residual": Param("auto", "residual buffers (§6)", choices=("auto", "on", "off")),
+        "adaptive": Param("on", "adaptive evaluation (§5.3)", choices=("on", "off")),
+        "depth_tol": Param(0.01, "relative depth tolerance", lo=0.0, hi=1.0),
+    }
+
+    _table = None
+
+    @property
+    def dynamic(self) -> bool:
+        mode = self.params["residual"]
+        return self.r.scene.dynamic_shading if mode == "auto" else mode == "on"
+
+    def reset(self) -> None:
+        g, n = self.r.gpu, self.r.width * self.r.height
+        self.buffers = g.zeros((K * n * 4,), np.float16)  # b_0..b_3 planes: rgb + depth_view
+        self.n_buf = [g.zeros((n,), np.uint8), g.zeros((n,), np.uint8)]  # N ping-pong
+        self.ring = g.zeros((n, 4), np.int8) if self.dynamic else g.zeros((1, 4), np.int8)
+        self.eps_hat = g.zeros((n,), np.float32) if self.dynamic else g.zeros((1,), np.float32)
+        # Per-frame scratch (not state: nothing in it survives to the next frame).
+        self.b_tilde = g.empty((n, 4), np.float32)
+        self.f_tilde = g.empty((n, 4), np.float32)
+        self.aux = g.empty((n, 4), np.float32)
+        self.fail = g.empty((n,), np.uint8)
+        self.color = g.empty((n, 4), np.float32)
+        self.alpha = g.empty((n,), np.float32)
+        self.evals = g.empty((n,), np.uint8)
+        self.tau: list[int | None] = [None] * K  # frame each buffer was last written
+        self.last_t: int | None = None
+        self._slice_key = None
+
+    def state_bytes(self) -> int:
+        n = self.r.width * self.r.height
+        return int(self.buffers.nbytes) + 2 * n + (4 * n if self.dynamic else 0)
+
+    def alpha_slice(self) -> tuple[np.ndarray, int]:
+        """α_τb(v_x, v_y) on the table's v grid at this run's τ_b (bilinear in the kernel)."""
+        if AmortizedSupersampling._table is None:
+            AmortizedSupersampling._table = load_alpha_table()
+        table = AmortizedSupersampling._table
+        if self._slice_key != self.params["tau_b"]:
+            vy, vx = np.meshgrid(table.vy, table.vx, indexing="ij")
+            sl = table.lookup(vx, vy, np.full_like(vx, self.params["tau_b"]))
+            self._slice = self.r.gpu.to_device(np.ascontiguousarray(sl, np.float32))
+            self._slice_key = self.params["tau_b"]
+        return self._slice, len(table.vx)
+
+    def _defines(self) -> dict[str, object]:
+        d = dict(self.r.defines)
+        d["FRAME_STRIDE"] = d["FR_OBJ"] + d["FR_OBJ_STRIDE"] * len(self.r.scene.objects)
+        if self.dynamic:
+            d["DYNAMIC"] = 1
+        return d
+
+    def _render(self, t: int):
+        r, g = self.r, self.r.gpu
+        h, w = r.height, r.width
+        n = h * w
+        i = update_index(t, self.params["order"])
+        centers = r.pixel_centers()
+        surf_c = r.cast(t, centers)
+        x_q = centers + PHI[i]
+        surf_q = r.cast(t, x_q)
+        jitter = rng.gaussian(self.seed, "amortized", t, (h, w, 2), SIGMA_JITTER)
+        _, sample = r.sample(t, x_q + jitter)  # step 1
+
+        have = self.last_t is not None
+        rec = [r.scene.frame_record(t, w, h), r.scene.frame_record(self.last_t if have else t, w, h)]
+        rec += [r.scene.frame_record(tk if tk is not None else t, w, h) for tk in self.tau]
+        frames = g.to_device(np.concatenate(rec))
+        has_buffer = sum(1 << k for k in range(K) if self.tau[k] is not None)
+        defines = self._defines()
+        n_prev, n_next = self.n_buf
+        if not have:
+            n_prev.fill(0)
+
+        k_gather = g.kernel("amortized/gather.cl", "gather", defines)
+        g.run("gather", k_gather, (w, h), surf_c.p_obj, surf_c.n_obj, surf_q.p_obj, surf_q.n_obj, sample, frames,
+              self.buffers, n_prev, np.int32(w), np.int32(h), np.int32(i), np.float32(self.params["depth_tol"]),
+              np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail, self.aux, self.ring, np.int32(t % K))
+
+        # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
+        extra, extra_base = self._adaptive_samples(t, centers)
+
+        if self.dynamic:
+            g.run("residual", g.kernel("amortized/residual.cl", "residual"), (w, h), self.ring, np.int32(w),
+                  np.int32(h), self.eps_hat)
+        sl, n_v = self.alpha_slice()
+        k_update = g.kernel("amortized/update.cl", "update", defines)
+        g.run("update", k_update, (w, h), sample, surf_q.n_obj, self.b_tilde, self.f_tilde, self.fail, self.aux,
+              extra, extra_base, sl, np.int32(n_v), self.eps_hat, np.float32(self.params["tau_e"]), np.int32(w),
+              np.int32(h), np.int32(i), self.buffers, n_next, self.color, self.alpha, self.evals)
+        self.n_buf.reverse()
+        self.tau[i] = t
+        self.last_t = t
+
+        evals = self.evals.get().reshape(h, w).astype(np.float32)
+        maps = {
+            "eval": evals,
+            "N": n_next.get().reshape(h, w).astype(np.float32),
+            "alpha": self.alpha.get().reshape(h, w),
+            "fail": self._fail_host.reshape(h, w),
+        }
+        if self.dynamic:
+            maps["residual"] = self.eps_hat.get().reshape(h, w)
+        return self._rgb(self.color), evals, maps
+
+    def _adaptive_samples(self, t: int, centers: np.ndarray):
+        r, g = self.r, self.r.gpu
+        n = r.width * r.height
+        fail = self.fail.get()
+        self._fail_host = fail
+        base = np.full(n, -1, np.int32)
+        if self.params["adaptive"] == "off" or not fail.any():
+            return g.zeros((1, 4), np.float32), g.to_device(base)
+        bits = ((fail[:, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
+        pix, kk = np.nonzero(bits)  # pixel order, then k ascending: the order "update" reads them in
+        counts = _POPCOUNT[fail]
+        starts = np.cumsum(counts) - counts
+        base[counts > 0] = starts[counts > 0]
+        jitter = rng.gaussian(self.seed, "amortized-extra", t, (len(pix), 2), SIGMA_JITTER)
+        pos = centers.reshape(-1, 2)[pix] + PHI[kk] + jitter
+        _, extra = r.sample(t, pos.astype(np.float32))
+        return extra, g.to_device(base)
