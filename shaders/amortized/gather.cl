@@ -29,20 +29,20 @@ __constant float2 PHI[K] = {(float2)(-0.25f, -0.25f), (float2)(0.25f, -0.25f),
 
 // Lambda_r(d), eq. 13.
 inline float tent(float2 d, float r) {
-    return clamp(1.0f - fabs(d.x) / r, 0.0f, 1.0f) * clamp(1.0f - fabs(d.y) / r, 0.0f, 1.0f);
+    return fm_clamp(1.0f - fm_abs(d.x) / r, 0.0f, 1.0f) * fm_clamp(1.0f - fm_abs(d.y) / r, 0.0f, 1.0f);
 }
 
 // Footprint radius r_k = || J (1/2, 1/2)^T ||_inf (eq. 15), taken over the square's four
 // corners (+-1/2, +-1/2) so that a rotation does not shrink it: 0.5 * max row sum of |J|.
 inline float footprint_radius(float4 J) {
-    float r = 0.5f * fmax(fabs(J.x) + fabs(J.y), fabs(J.z) + fabs(J.w));
-    return clamp(r, 1e-3f, 64.0f);  // bounded: a grazing tangent plane has an unbounded Jacobian
+    float r = 0.5f * fm_max(fm_abs(J.x) + fm_abs(J.y), fm_abs(J.z) + fm_abs(J.w));
+    return fm_clamp(r, 1e-3f, 64.0f);  // bounded: a grazing tangent plane has an unbounded Jacobian
 }
 
 // The 16-tap tent reconstruction of one buffer as one bilinear fetch (eq. 18, 19):
 // returns the fetch position floor(u) + o_k in texel space and w_k = sum of the 4 tent weights.
 inline float2 tent_fetch_position(float2 u, float r, float* w_k) {
-    float2 q = floor(u);
+    float2 q = (float2)(fm_floor(u.x), fm_floor(u.y));
     float w00 = tent(u - q, r);
     float w10 = tent(u - (q + (float2)(1.0f, 0.0f)), r);
     float w01 = tent(u - (q + (float2)(0.0f, 1.0f)), r);
@@ -115,12 +115,12 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         // Velocity for alpha_tau_b (§4.2.2): fractional part of the motion since t-1.
         float3 sp = reproject(fr_prev, oc, Pc.xyz);
         float2 d = xc - sp.xy;
-        v = d - floor(d);
+        v = (float2)(d.x - fm_floor(d.x), d.y - fm_floor(d.y));
         // N_{t-1}[pi_{t-1}(p)] (eq. 8), nearest fetch; 0 where pi_{t-1}(p) is empty.
         if (in_frustum(sp, width, height)) {
-            int2 q = convert_int2(floor(sp.xy));
-            q = clamp(q, (int2)(0), (int2)(width - 1, height - 1));
-            n_prev = (float)r_n_prev[q.y * width + q.x];
+            int qx = fm_iclamp((int)fm_floor(sp.x), 0, width - 1);
+            int qy = fm_iclamp((int)fm_floor(sp.y), 0, height - 1);
+            n_prev = (float)r_n_prev[qy * width + qx];
         }
     }
 

@@ -8,37 +8,40 @@
 #ifndef FETCH_CL
 #define FETCH_CL
 
+#include "common/fastmath.cl"
+
 inline float4 texel_half4(__global const half* buf, int width, int height, int x, int y) {
-    x = clamp(x, 0, width - 1);
-    y = clamp(y, 0, height - 1);
+    x = fm_iclamp(x, 0, width - 1);
+    y = fm_iclamp(y, 0, height - 1);
     return vload_half4(y * width + x, buf);
 }
 
 // Standard bilinear interpolation at texel-space position u (what eq. 18 calls b(.)).
 inline float4 bilinear_half4(__global const half* buf, int width, int height, float2 u) {
-    float2 q = floor(u);
-    float2 f = u - q;
-    int x = (int)q.x, y = (int)q.y;
+    float qx = fm_floor(u.x), qy = fm_floor(u.y);
+    float fx = u.x - qx, fy = u.y - qy;
+    int x = (int)qx, y = (int)qy;
     float4 a = texel_half4(buf, width, height, x, y);
     float4 b = texel_half4(buf, width, height, x + 1, y);
     float4 c = texel_half4(buf, width, height, x, y + 1);
     float4 d = texel_half4(buf, width, height, x + 1, y + 1);
-    return mix(mix(a, b, f.x), mix(c, d, f.x), f.y);
+    return (a + (b - a) * fx) + ((c + (d - c) * fx) - (a + (b - a) * fx)) * fy;
 }
 
 // Bilinear fetch that also returns the four texels' smallest depth: 0 marks a texel never
 // written or background, which never reprojects.
 inline float4 bilinear_half4_min_depth(__global const half* buf, int width, int height, float2 u,
                                        float* min_depth) {
-    float2 q = floor(u);
-    float2 f = u - q;
-    int x = (int)q.x, y = (int)q.y;
+    float qx = fm_floor(u.x), qy = fm_floor(u.y);
+    float fx = u.x - qx, fy = u.y - qy;
+    int x = (int)qx, y = (int)qy;
     float4 a = texel_half4(buf, width, height, x, y);
     float4 b = texel_half4(buf, width, height, x + 1, y);
     float4 c = texel_half4(buf, width, height, x, y + 1);
     float4 d = texel_half4(buf, width, height, x + 1, y + 1);
-    *min_depth = fmin(fmin(a.w, b.w), fmin(c.w, d.w));
-    return mix(mix(a, b, f.x), mix(c, d, f.x), f.y);
+    *min_depth = fm_min(fm_min(a.w, b.w), fm_min(c.w, d.w));
+    float4 top = a + (b - a) * fx, bottom = c + (d - c) * fx;
+    return top + (bottom - top) * fy;
 }
 
 #endif

@@ -12,6 +12,8 @@
 #ifndef FRAME_CL
 #define FRAME_CL
 
+#include "common/fastmath.cl"
+
 // {{{ transforms
 
 inline float3 affine3(__global const float4* m, float3 p) {
@@ -42,7 +44,7 @@ inline float3 world_to_screen(__global const float4* fr, float3 p_world) {
     float3 pc = affine3(fr + FR_CAM, p_world);
     float4 k = fr[FR_INTR];
     float z = pc.z;
-    float inv_z = (fabs(z) > 1e-20f) ? 1.0f / z : 0.0f;
+    float inv_z = (fm_abs(z) > 1e-20f) ? 1.0f / z : 0.0f;
     return (float3)(k.x * pc.x * inv_z + k.z, k.y * pc.y * inv_z + k.w, z);
 }
 
@@ -69,7 +71,7 @@ inline int in_frustum(float3 s, int width, int height) {
 
 // Depth test with a relative tolerance (a named parameter of each method).
 inline int depth_matches(float depth_expected, float depth_stored, float rel_tol) {
-    return fabs(depth_expected - depth_stored) <= rel_tol * fabs(depth_expected);
+    return fm_abs(depth_expected - depth_stored) <= rel_tol * fm_abs(depth_expected);
 }
 
 // Jacobian of pi_prev (eq. 15), analytic. The surface is its tangent plane at the hit: a ray
@@ -85,7 +87,7 @@ inline void surface_tangents(__global const float4* fr_now, int o, float3 p_obj,
     float3 d = ray_dir(fr_now, px_now);
     float denom = dot(nw, d);
     // A grazing ray: keep the sign, bound the magnitude (the footprint is clamped later).
-    if (fabs(denom) < 1e-6f) denom = denom < 0.0f ? -1e-6f : 1e-6f;
+    if (fm_abs(denom) < 1e-6f) denom = denom < 0.0f ? -1e-6f : 1e-6f;
     float u = dot(nw, pw - fr_now[FR_EYE].xyz) / denom;
     float4 k = fr_now[FR_INTR];
     float3 ddx = fr_now[FR_CAM + 0].xyz / k.x, ddy = fr_now[FR_CAM + 1].xyz / k.y;
@@ -103,7 +105,7 @@ inline float4 jacobian_in(__global const float4* fr_prev, int o, float3 p_obj, f
     float3 cx = linear3(fr_prev + FR_CAM, linear3(model, t_x));
     float3 cy = linear3(fr_prev + FR_CAM, linear3(model, t_y));
     float4 k = fr_prev[FR_INTR];
-    float iz = (fabs(pc.z) > 1e-20f) ? 1.0f / pc.z : 0.0f;
+    float iz = (fm_abs(pc.z) > 1e-20f) ? 1.0f / pc.z : 0.0f;
     float2 jx = (float2)(k.x * iz * (cx.x - pc.x * iz * cx.z), k.y * iz * (cx.y - pc.y * iz * cx.z));
     float2 jy = (float2)(k.x * iz * (cy.x - pc.x * iz * cy.z), k.y * iz * (cy.y - pc.y * iz * cy.z));
     return (float4)(jx.x, jy.x, jx.y, jy.y);
