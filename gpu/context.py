@@ -20,6 +20,7 @@ import pyopencl as cl
 import pyopencl.array as cla
 
 SHADER_DIR = Path(__file__).resolve().parent.parent / "shaders"
+LOCAL_1D = 64  # work-group size of every 1-D pass
 
 
 class GpuError(RuntimeError):
@@ -129,6 +130,16 @@ class GpuContext:
         ev = kernel(self.queue, global_size, local_size, *bufs)
         self.timer.add(pass_name, ev)
         return ev
+
+    def run_1d(self, pass_name: str, kernel: cl.Kernel, n: int, *args: object) -> cl.Event:
+        """Launch over n items padded to a multiple of LOCAL_1D with that fixed local size.
+
+        PoCL JIT-compiles a kernel once per (global, local) shape it picks for local_size=None,
+        and a pass whose item count changes every frame (adaptive samples) would recompile every
+        frame; a fixed local size compiles once. The kernel takes n last and returns past it.
+        """
+        padded = -(-n // LOCAL_1D) * LOCAL_1D
+        return self.run(pass_name, kernel, (padded,), *args, np.int32(n), local_size=(LOCAL_1D,))
 
     def take_timings(self) -> dict[str, float]:
         """Milliseconds per pass since the last call (waits for the queued work)."""

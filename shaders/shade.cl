@@ -11,8 +11,9 @@
 
 __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_obj,
                     __global const float4* r_frame, __global const int* r_material,
-                    __global const float* r_params, __global float4* rw_color) {
+                    __global const float* r_params, __global float4* rw_color, int n) {
     int i = get_global_id(0);
+    if (i >= n) return;  // launches are padded to a fixed local size (see gpu/context.py run_1d)
     float4 P = r_p_obj[i];
     float4 N = r_n_obj[i];
     int o = (int)P.w;

@@ -11,8 +11,9 @@ __kernel void surface(__global const uint* r_geometry_id, __global const uint* r
                       __global const float2* r_uv, __global const float* r_t_hit,
                       __global const float4* r_vertices, __global const float4* r_normals,
                       __global const int4* r_triangles, __global const int* r_tri_offset,
-                      __global float4* rw_p_obj, __global float4* rw_n_obj) {
+                      __global float4* rw_p_obj, __global float4* rw_n_obj, int n) {
     int i = get_global_id(0);
+    if (i >= n) return;  // launches are padded to a fixed local size (see gpu/context.py run_1d)
     uint g = r_geometry_id[i];
     if (g == 0xffffffffu) {
         rw_p_obj[i] = (float4)(0.0f, 0.0f, 0.0f, -1.0f);
@@ -22,7 +23,7 @@ __kernel void surface(__global const uint* r_geometry_id, __global const uint* r
     int4 tri = r_triangles[r_tri_offset[g] + (int)r_primitive_id[i]];
     float u = r_uv[i].x, v = r_uv[i].y, w = 1.0f - u - v;
     float3 p = w * r_vertices[tri.x].xyz + u * r_vertices[tri.y].xyz + v * r_vertices[tri.z].xyz;
-    float3 n = w * r_normals[tri.x].xyz + u * r_normals[tri.y].xyz + v * r_normals[tri.z].xyz;
+    float3 nrm = w * r_normals[tri.x].xyz + u * r_normals[tri.y].xyz + v * r_normals[tri.z].xyz;
     rw_p_obj[i] = (float4)(p, (float)g);
-    rw_n_obj[i] = (float4)(normalize(n), r_t_hit[i]);
+    rw_n_obj[i] = (float4)(normalize(nrm), r_t_hit[i]);
 }

@@ -18,34 +18,44 @@ def _size(text: str) -> tuple[int, int]:
         raise WorkbenchError(f"'{text}' is not WxH (e.g. 512x384)", field="--size") from None
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from workbench import report, session as sessions
+def _apply_overrides(s, args: argparse.Namespace) -> None:
+    """Command-line options over a session's settings, each checked like the session file's field."""
+    from workbench import session as sessions
     from workbench.render import check_size
-    from workbench.run import run
 
-    s = sessions.load(args.target)
     if args.size:
         s.size = _size(args.size)
         check_size(*s.size, field="--size")
-    if args.frames is not None:
-        if args.frames < 1:
-            raise WorkbenchError("must be at least 1", field="--frames")
-        s.frames = args.frames
+    for opt, attr in (("frames", "frames"), ("quality_every", "quality_every"), ("gt_samples", "gt_samples")):
+        v = getattr(args, opt, None)
+        if v is not None:
+            if v < 1:
+                raise WorkbenchError("must be at least 1", field="--" + opt.replace("_", "-"))
+            setattr(s, attr, v)
     if args.methods:
         s.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
         sessions.check_methods(s.methods, s.params, None, "--methods")
-    if args.quality_every is not None:
-        if args.quality_every < 1:
-            raise WorkbenchError("must be at least 1", field="--quality-every")
-        s.quality_every = args.quality_every
-    if args.gt_samples is not None:
-        if args.gt_samples < 1:
-            raise WorkbenchError("must be at least 1", field="--gt-samples")
-        s.gt_samples = args.gt_samples
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from workbench import report, session as sessions
+    from workbench.run import run
+
+    s = sessions.load(args.target)
+    _apply_overrides(s, args)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise WorkbenchError("exists and is not a folder", field="--out")
-    result = run(s, progress=not args.quiet)
+    renderer = None
+    if args.device:
+        from gpu.context import GpuContext, GpuError
+        from workbench.render import Renderer
+
+        try:
+            renderer = Renderer(s.scene, *s.size, GpuContext(args.device))
+        except GpuError as exc:
+            raise WorkbenchError(str(exc), field="--device") from None
+    result = run(s, progress=not args.quiet, renderer=renderer, sweep_jittered=args.sweep_jittered)
     summary = report.write_all(result, out)
     if not args.quiet:
         for key, m in summary["methods"].items():
@@ -53,6 +63,21 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"{key:10s} PSNR {p if p is None else round(p, 2)!s:>6} dB  {m['ms_per_frame']:8.1f} ms/frame  "
                   f"{m['evals_per_pixel_mean']:.2f} evals/px  {m['state_bytes']} B state")
         print(f"wrote {out}/summary.json, frames.csv, side_by_side.png, psnr.png")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from workbench import session as sessions
+    from workbench.bench import bench
+
+    items = []
+    for target in args.sessions:
+        s = sessions.load(target)
+        _apply_overrides(s, args)
+        items.append((Path(target).stem, s))
+    for line in bench(items, Path(args.out), progress=not args.quiet):
+        print(line)
+    print(f"wrote {args.out}/bench.md and bench.csv")
     return 0
 
 
@@ -74,8 +99,21 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quality-every", type=int, help="measure PSNR/SSIM on every k-th frame (the same for all)")
     r.add_argument("--gt-samples", type=int, help="ground-truth samples per pixel (default 256)")
     r.add_argument("--out", default="out", help="output folder (default ./out)")
+    r.add_argument("--sweep-jittered", action="store_true",
+                   help="pick jittered's alpha by a PSNR sweep over the quality frames first (as the paper does)")
+    r.add_argument("--device", help="OpenCL device: a substring of 'platform: device' (default PoCL, "
+                   "or $WORKBENCH_CL_DEVICE)")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
+    b = sub.add_parser("bench", help="every method on the same frames of several sessions: cost and quality table")
+    b.add_argument("sessions", nargs="+")
+    b.add_argument("--frames", type=int)
+    b.add_argument("--size")
+    b.add_argument("--methods")
+    b.add_argument("--quality-every", type=int)
+    b.add_argument("--out", default="out/bench")
+    b.add_argument("--quiet", action="store_true")
+    b.set_defaults(func=cmd_bench)
     a = sub.add_parser("precompute-alpha", help="simulate and store the alpha_tau_b table (§5.2)")
     a.add_argument("--size", type=int, default=64, help="table samples per axis (64 in the paper)")
     a.add_argument("--out", help="output .npz (default: the packaged table)")

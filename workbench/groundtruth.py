@@ -20,6 +20,7 @@ from workbench.render import Renderer
 
 SIGMA_GT = 0.4737
 SAMPLES_GT = 256
+CACHE_VERSION = 2  # bump when the sampling itself changes (v2: per-frame random streams no longer overlap)
 BATCH = 16  # samples per pixel per pass: bounds device memory to 16 float4 per pixel
 
 
@@ -38,7 +39,7 @@ class GroundTruth:
     def __init__(self, renderer: Renderer, samples: int = SAMPLES_GT, sigma: float = SIGMA_GT, seed: int = 0,
                  cache: bool = True) -> None:
         self.r, self.samples, self.sigma, self.seed, self.cache = renderer, samples, sigma, seed, cache
-        self._key = f"{renderer.scene.digest()}-{_shader_digest()}"
+        self._key = f"{renderer.scene.digest()}-{_shader_digest()}-v{CACHE_VERSION}"
 
     def path(self, t: int) -> Path:
         r = self.r

@@ -9,7 +9,7 @@ function of the frame index t, so any frame can be rendered alone (SPEC §3).
 | pan         | camera          | velocity [x,y,z] world units per frame                             |
 | translate   | object, light   | velocity [x,y,z]                                                   |
 | rotate      | camera          | degrees_per_frame: roll about the view axis (image rotation)        |
-| rotate      | object          | axis [0,0,1], degrees_per_frame, center [0,0,0] (object space)     |
+| rotate      | object          | axis [0,0,1], degrees_per_frame, center [0,0,0]: spin about an object-space point and axis |
 | zoom        | camera          | amplitude (0.5): dolly distance × exp(amplitude·sin(2πt/period)), period (60) |
 | orbit       | all             | center [0,0,0], axis [0,1,0], degrees_per_frame                    |
 | oscillate   | all             | amplitude [x,y,z], period (60): offset amplitude·sin(2πt/period)   |

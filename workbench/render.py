@@ -131,7 +131,7 @@ class Renderer:
         g = self.gpu
         p_obj = g.empty((n, 4), np.float32)
         n_obj = g.empty((n, 4), np.float32)
-        g.run("surface", self.k_surface, (n,), g.to_device(geom), g.to_device(prim), g.to_device(uv),
+        g.run_1d("surface", self.k_surface, n, g.to_device(geom), g.to_device(prim), g.to_device(uv),
               g.to_device(t_hit), self.d_vertices, self.d_normals, self.d_triangles, self.d_tri_offset, p_obj, n_obj)
         return Surface(p_obj, n_obj, n)
 
@@ -140,7 +140,7 @@ class Renderer:
         g = self.gpu
         if out is None:
             out = g.empty((surf.n, 4), np.float32)
-        g.run("shade", self.k_shade, (surf.n,), surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
+        g.run_1d("shade", self.k_shade, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
               self.d_params, out)
         self.shader_evals += surf.n
         return out

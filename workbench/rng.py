@@ -13,7 +13,9 @@ import numpy as np
 
 def generator(seed: int, stream: str, t: int) -> np.random.Generator:
     key = np.array([seed & 0xFFFFFFFFFFFFFFFF, zlib.crc32(stream.encode())], np.uint64)
-    return np.random.Generator(np.random.Philox(key=key, counter=np.array([t, 0, 0, 0], np.uint64)))
+    # t goes in the second counter word: Philox advances the first, so frames are 2^64 blocks apart
+    # (with t in the first word, frame t+1's stream would be frame t's shifted by one block).
+    return np.random.Generator(np.random.Philox(key=key, counter=np.array([0, t, 0, 0], np.uint64)))
 
 
 def uniform(seed: int, stream: str, t: int, shape: tuple[int, ...]) -> np.ndarray:

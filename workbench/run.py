@@ -49,6 +49,7 @@ class RunResult:
     showcase_frame: int
     gt_ms: float | None
     maps: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    jittered_sweep: dict[float, float] | None = None  # alpha -> mean PSNR, when swept
 
     def summary(self) -> dict[str, Any]:
         s = self.session
@@ -64,6 +65,8 @@ class RunResult:
             "gt_ms_per_frame": self.gt_ms,
             "methods": {},
         }
+        if self.jittered_sweep is not None:
+            out["jittered_sweep"] = {f"{a:g}": p for a, p in self.jittered_sweep.items()}
         for key in s.methods:
             rows = [r for r in self.rows if r.method == key]
             q = [r.psnr for r in rows if r.psnr is not None]
@@ -102,8 +105,24 @@ def quality_frames(session: Session) -> list[int]:
     return [t for t in session.frame_range if (t - session.start) % session.quality_every == 0]
 
 
+JITTERED_SWEEP = (0.05, 0.1, 0.15, 0.2, 0.3, 0.5)
+
+
+def sweep_jittered_alpha(session: Session, r: Renderer, refs: dict[int, np.ndarray],
+                         alphas: tuple[float, ...] = JITTERED_SWEEP) -> dict[float, float]:
+    """Mean PSNR of `jittered` for each α over the session's quality frames (the paper picks the best, §7)."""
+    out = {}
+    params = dict(session.params.get("jittered", {}))
+    for a in alphas:
+        params["alpha"] = a
+        m = make_method("jittered", r, params, seed=session.seed)
+        ps = [metrics.psnr(refs[t], m.render(t).color) if t in refs else None for t in session.frame_range]
+        out[a] = float(statistics.fmean(p for p in ps if p is not None))
+    return out
+
+
 def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, FrameOutput], None] | None = None,
-        renderer: Renderer | None = None) -> RunResult:
+        renderer: Renderer | None = None, sweep_jittered: bool = False) -> RunResult:
     w, h = session.size
     r = renderer or Renderer(session.scene, w, h)
     qf = quality_frames(session)
@@ -127,6 +146,11 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
         if not was_cached:
             gt_times.append((time.perf_counter() - t0) * 1e3)
     showcase["groundtruth"] = refs[showcase_t]
+    sweep: dict[float, float] | None = None
+    if sweep_jittered and "jittered" in session.methods:
+        sweep = sweep_jittered_alpha(session, r, refs)
+        best = max(sweep, key=sweep.get)
+        session.params.setdefault("jittered", {})["alpha"] = best
 
     for key in session.methods:
         m: Method = make_method(key, r, session.params.get(key), seed=session.seed)
@@ -152,4 +176,4 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
             rows.append(row)
         state[key] = m.state_bytes()
     return RunResult(session, r.gpu.device_name, rows, state, qf, showcase, showcase_t,
-                     statistics.median(gt_times) if gt_times else None, maps)
+                     statistics.median(gt_times) if gt_times else None, maps, sweep)

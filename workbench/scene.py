@@ -275,6 +275,9 @@ class Scene:
 
     def object_to_world(self, o: int, t: float) -> np.ndarray:
         obj = self.objects[o]
+        if obj.motion.type == "rotate":
+            # `rotate` spins the object about its own (object-space) center: conjugate by the rest pose.
+            return obj.rest @ obj.motion.rigid(t)
         return obj.motion.rigid(t) @ obj.rest
 
     def light_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:

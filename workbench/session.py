@@ -55,10 +55,10 @@ def check_methods(keys: list[str], params: dict[str, dict[str, Any]], file: obje
     if not keys:
         raise WorkbenchError("needs at least one method", file=file, field=field_name)
     for k in keys:
-        cls, _ = method_class(k, file=file, field=field_name)
+        method_class(k, file=file, field=field_name)
+    for k in set(keys) | set(params):  # parameters of unlisted methods are checked too
+        cls, _ = method_class(k, file=file, field=field_name if k in keys else f"params.{k}")
         cls.check_params(params.get(k, {}), file=file, prefix=f"params.{k}.")
-    for k in params:
-        method_class(k, file=file, field=f"params.{k}")
 
 
 def load(path: str | Path) -> Session:

@@ -1,0 +1,148 @@
+"""Shared fixtures: the OpenCL context, a private ground-truth cache, small scenes and sizes.
+
+Everything runs on PoCL with no display. Scenes are small dicts (`scene_dict`) or the shipped
+brick scene seen along a test camera (`brick_with_camera`); images are 48×36 to 96×72.
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+REPO = TESTS.parent
+SESSIONS = REPO / "sessions"
+BRICK_TOML = SESSIONS / "scenes" / "brick.toml"
+BRICK_PAN = SESSIONS / "brick_pan.toml"
+
+# tests/reference/ holds the NumPy references; make `import reference.x` work whatever the
+# import mode, with or without tests/reference/__init__.py.
+if str(TESTS) not in sys.path:
+    sys.path.insert(0, str(TESTS))
+
+# Small sizes (width, height) the tests use.
+TINY = (48, 36)
+SMALL = (64, 48)
+MEDIUM = (96, 72)
+
+
+# {{{ environment
+
+
+@pytest.fixture(scope="session", autouse=True)
+def workbench_cache(tmp_path_factory: pytest.TempPathFactory):
+    """Ground truth is cached in a per-session tmp folder, never in ~ (subprocesses inherit it)."""
+    mp = pytest.MonkeyPatch()
+    path = tmp_path_factory.mktemp("workbench-cache")
+    mp.setenv("WORKBENCH_CACHE", str(path))
+    yield path
+    mp.undo()
+
+
+@pytest.fixture(scope="session")
+def gpu():
+    """The process-wide OpenCL context (PoCL in CI)."""
+    from gpu.context import default_context
+
+    return default_context()
+
+
+# }}}
+
+
+# {{{ scenes
+
+
+def camera_table(camera: dict[str, Any]):
+    """A `camera` table as a session would give it (for Scene.with_camera)."""
+    from workbench.schema import Table
+
+    return Table(copy.deepcopy(camera), "<test>", "camera")
+
+
+STATIC_CAMERA = {"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40}
+PAN_CAMERA = {"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40,
+              "motion": {"type": "pan", "velocity": [0.013, 0.005, 0]}}
+
+
+@pytest.fixture(scope="session")
+def brick_scene():
+    """The shipped brick scene (a 16×12 wall, static camera at distance 6)."""
+    from workbench.scene import Scene
+
+    return Scene.load(BRICK_TOML)
+
+
+def brick_with_camera(camera: dict[str, Any]):
+    """The shipped brick scene seen along another camera path."""
+    from workbench.scene import Scene
+
+    return Scene.load(BRICK_TOML).with_camera(camera_table(camera))
+
+
+@pytest.fixture(scope="session")
+def brick_pan():
+    """The brick wall under the session's constant pan (sessions/brick_pan.toml's camera)."""
+    return brick_with_camera(PAN_CAMERA)
+
+
+@pytest.fixture(scope="session")
+def brick_static():
+    """The brick wall seen by a static camera."""
+    return brick_with_camera(STATIC_CAMERA)
+
+
+def wall(**over: Any) -> dict[str, Any]:
+    """A brick wall object table (16×12 plane at z = 0)."""
+    obj = {"name": "wall", "mesh": "plane", "size": [16, 12], "material": "brick"}
+    obj.update(over)
+    return obj
+
+
+def scene_dict(objects: list[dict[str, Any]], camera: dict[str, Any] | None = None,
+               light: dict[str, Any] | None = None, **head: Any) -> dict[str, Any]:
+    """A scene as a plain dict (Scene.from_dict), with a static camera and one light by default."""
+    d: dict[str, Any] = {
+        "scene": {"name": head.pop("name", "test"), "background": [0.05, 0.05, 0.08], **head},
+        "camera": copy.deepcopy(camera or STATIC_CAMERA),
+        "objects": copy.deepcopy(objects),
+        "lights": [copy.deepcopy(light or {"position": [3, 4, 8], "color": [1, 1, 1]})],
+    }
+    return d
+
+
+def make_scene(objects: list[dict[str, Any]], camera: dict[str, Any] | None = None, **kw: Any):
+    from workbench.scene import Scene
+
+    return Scene.from_dict(scene_dict(objects, camera, **kw))
+
+
+# }}}
+
+
+# {{{ helpers
+
+
+def renderer(scene, size: tuple[int, int] = SMALL, gpu_ctx=None):
+    from workbench.render import Renderer
+
+    return Renderer(scene, size[0], size[1], gpu_ctx)
+
+
+def cast_host(r, t: int, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(p_obj (N, 4), n_obj (N, 4)) on the host for rays through screen positions px (..., 2) at frame t."""
+    surf = r.cast(t, np.asarray(px, np.float32))
+    return surf.p_obj.get().reshape(-1, 4), surf.n_obj.get().reshape(-1, 4)
+
+
+def psnr(ref: np.ndarray, img: np.ndarray) -> float:
+    err = np.mean((np.clip(ref, 0, 1).astype(np.float64) - np.clip(img, 0, 1)) ** 2)
+    return float(10 * np.log10(1.0 / max(err, 1e-30)))
+
+
+# }}}
