@@ -131,14 +131,16 @@ class GpuContext:
         self.timer.add(pass_name, ev)
         return ev
 
-    def run_1d(self, pass_name: str, kernel: cl.Kernel, n: int, *args: object) -> cl.Event:
+    def run_1d(self, pass_name: str, kernel: cl.Kernel, n: int, *args: object, per_item: int = 1) -> cl.Event:
         """Launch over n items padded to a multiple of LOCAL_1D with that fixed local size.
 
         PoCL JIT-compiles a kernel once per (global, local) shape it picks for local_size=None,
         and a pass whose item count changes every frame (adaptive samples) would recompile every
-        frame; a fixed local size compiles once. The kernel takes n last and returns past it.
+        frame; a fixed local size compiles once. The kernel takes n last and returns past it;
+        `per_item` is how many of the n items one work-item handles.
         """
-        padded = -(-n // LOCAL_1D) * LOCAL_1D
+        items = -(-n // per_item)
+        padded = -(-items // LOCAL_1D) * LOCAL_1D
         return self.run(pass_name, kernel, (padded,), *args, np.int32(n), local_size=(LOCAL_1D,))
 
     def take_timings(self) -> dict[str, float]:

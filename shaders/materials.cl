@@ -1,83 +1,110 @@
 // materials.cl -- the procedural materials of the paper's scenes (§7) and their lighting.
 //
-// Each material is split as §1 and §6 of the paper require:
-//   static layer   material_<name>(p, n, prm, &m): albedo, bumped normal, ks, shininess.
+// Each material is split as the paper's §1 and §6 require:
+//   static layer   material_<name>(p, n, prm, &m) -> albedo, bumped normal, ks, shininess.
 //                  A pure function of the object-space point p, the object-space unit
-//                  geometric normal n and the object's 8 parameters prm[0..7]; it does not
+//                  geometric normal n and the object's 8 parameters prm[0..7]: it does not
 //                  depend on time, light or view, so it can be amortized over frames.
-//   dynamic layer  lighting(m, n_world, ...): ambient + Lambert + Blinn-Phong, which changes
-//                  with the light and the eye.
+//   dynamic layer  lighting(m, n_world, ...) -> colour: ambient + Lambert + Blinn-Phong,
+//                  which changes with the light and the eye.
 //
+// One sample (what most kernels call):
+//   typedef struct { float3 albedo; float3 normal; float ks; float shininess; } Material;
 //   void   material_brick          (float3 p, float3 n, __global const float* prm, Material* m);
 //   void   material_marble_checker (float3 p, float3 n, __global const float* prm, Material* m);
 //   void   material_wood           (float3 p, float3 n, __global const float* prm, Material* m);
 //   void   material_voronoi        (float3 p, float3 n, __global const float* prm, Material* m);
 //   void   material_static(int kind, float3 p, float3 n, __global const float* prm, Material* m);
-//                                  (dispatch on MATERIAL_BRICK .. MATERIAL_VORONOI)
 //   float3 lighting(Material m, float3 n_world, float3 pos_world, float3 eye_world,
 //                   float3 light_pos_world, float3 light_color, float ambient);
 //
+// Eight samples at once (explicit SIMD, 4-6x faster per sample on PoCL; the same bits lane
+// by lane as the one-sample form):
+//   typedef struct { float8 ar, ag, ab, nx, ny, nz, ks, shininess; } Material_x8;
+//   void material_<name>_x8(float8 px, float8 py, float8 pz, float8 nx, float8 ny, float8 nz,
+//                           __global const float* prm, int8 off, Material_x8* m);
+//   void material_static_x8(int8 kind, ... the same ...);
+//   void lighting_x8(const Material_x8* m, float8 nwx, float8 nwy, float8 nwz,
+//                    float8 px, float8 py, float8 pz, float3 eye_world,
+//                    float3 light_pos_world, float3 light_color, float ambient,
+//                    float8* r, float8* g, float8* b);
+//   Lane k reads its 8 parameters at prm + off[k] (off = (int8)(8 * object) when all lanes
+//   are one object).  ar, ag, ab: albedo; nx, ny, nz: bumped object-space normal;
+//   (nwx, nwy, nwz): that normal in world space; (px, py, pz): world position.
+//   material_static_x8 costs one 8-lane evaluation per distinct kind among its lanes.
+//   A kernel takes 8 samples per work-item; in its last group it can fill unused lanes
+//   with copies of a valid sample and not store them.
+
+// Why the one-sample form is slow on PoCL (measured, see noise.cl): PoCL vectorizes a kernel
+// across work-items only if its body has no calls, no float3 arithmetic and nothing LLVM's
+// SLP vectorizer packed first; a material body always has some of these, so one-sample
+// kernels run one work-item at a time.  The _x8 form is SIMD by construction.  Both forms
+// use no OpenCL built-ins, which also keeps them bit-identical to
+// tests/reference/materials.py.
+
 // Patterned materials (brick, marble checker) lay their pattern in the object's plane z = 0:
-// the pattern runs along p.x and p.y, and p.z only moves through the 3-D noise (depth), so a
-// wall or floor of any orientation is an object-space z = 0 quad under its object transform.
+// it runs along p.x and p.y, and p.z only moves through the 3-D noise (depth); so a wall or
+// a floor of any orientation is an object-space z = 0 quad under its object transform.
 // Wood and Voronoi are solid textures (any surface).
 //
 // Bump mapping: each material has a height field H(q) over feature space q = scale * p
 // (so the bump strength does not depend on scale).  Its gradient is a forward difference with
 // step MT_EPS along e_x, e_y, e_z, projected on the tangent plane:
-//     n' = normalize(n - s (g - (g.n) n)),   g = (H(q + eps e_i) - H(q)) / eps
-// which keeps n'.n > 0 (same hemisphere as n).  Cost: four height evaluations per sample.
+//     n' = normalize(n - s (g - (g.n) n)),   g_i = (H(q + eps e_i) - H(q)) / eps
+// with n normalized first; n'.n > 0, so n' is in n's hemisphere.  Four height evaluations
+// per sample.
 //
-// Reproducibility: no state, no doubles, no native_ functions in the static layer; float
-// contraction is switched off here as in noise.cl, so tests/reference/materials.py (float32
-// NumPy) reproduces the static layer bit for bit except where sqrt is involved (last-bit
-// differences in wood's ring radius and the Voronoi distances).  lighting() uses pow().
-//
-// Parameter tables (prm[i], default, meaning).  Defaults are tuned for a wall of 8 x 6 object
-// units seen at 512 x 384 (64 px per unit): bricks about 6 px long, well under the pattern's
-// Nyquist rate, so point sampling aliases visibly.
+// Parameter tables (prm[i], default, meaning).  Defaults suit a wall of 8 x 6 object units
+// seen at 512 x 384 (64 px per unit): bricks about 6 px long, with mortar, pits and grain
+// well under a pixel, so point sampling aliases visibly.
 //
 // brick (MATERIAL_BRICK = 0): random-colour running-bond bricks, noisy mortar, pits, grime
 //   0 scale      10     bricks per object unit along x (brick length 1/scale)
 //   1 aspect     0.5    brick height / brick length (rows along y)
-//   2 mortar     0.08   mortar joint width, in brick lengths (noise varies it by +-50 %)
-//   3 pits       0.3    pit density in [0, 1] (0: none; 0.3: ~5 % of the surface; 1: ~50 %)
+//   2 mortar     0.08   mortar joint width, in brick lengths (noise varies it 0.6x-1.4x)
+//   3 pits       0.3    pit density in [0, 1] (0: none, 0.3: ~5 % of the faces, 1: ~50 %)
 //   4 bump       1.0    bump strength s (0: flat)
 //   5 seed       0      colour / noise seed (integer-valued)
 //   6 variation  1.0    per-brick colour variation in [0, 1]
-//   7 ks         0.25   specular weight on brick faces (mortar gets 0.3 ks); shininess 24
+//   7 ks         0.25   specular weight on brick faces (mortar: 0.3 ks); shininess 24
+//   cost: 32 gradient noises per sample (mortar 2 + grain 3 + pits 2 octaves, x4 for the
+//   bump, + 4 octaves of grime)
 //
 // marble_checker (MATERIAL_MARBLE_CHECKER = 1): checkerboard of white and dark-green marble
-//   0 scale      1      tiles per object unit (x and y)
+//   0 scale      1      tiles per object unit (along x and y)
 //   1 veins      2      vein frequency, veins per tile
 //   2 turbulence 3      vein distortion by turbulence (0: straight bands)
 //   3 bump       1.0    bump strength (grout grooves, gentle unevenness)
 //   4 seed       0      seed (integer-valued)
 //   5 grout      0.02   grout line width, in tiles
 //   6 contrast   0.85   vein contrast in [0, 1]
-//   7 ks         0.6    specular weight on tiles (grout gets 0.15 ks); shininess 80
+//   7 ks         0.6    specular weight on tiles (grout: 0.15 ks); shininess 80
+//   cost: 18 gradient noises (3 octaves of unevenness x4, 6 octaves of vein turbulence)
 //
-// wood (MATERIAL_WOOD = 2): growth rings around an axis, noisy, with fine grain
+// wood (MATERIAL_WOOD = 2): growth rings around an axis, distorted by noise, fine grain
 //   0 scale      6      rings per object unit
 //   1 distortion 0.5    ring distortion by noise, in ring spacings
 //   2 grain      24     grain frequency, streaks per ring spacing across the axis
-//   3 bump       1.0    bump strength (ring ridges and grain grooves)
+//   3 bump       1.0    bump strength (latewood ridges, grain grooves)
 //   4 seed       0      seed (integer-valued)
-//   5 axis       1      ring axis: 0 = x, 1 = y, 2 = z (through the object origin)
+//   5 axis       1      ring axis through the object origin: 0 = x, 1 = y, 2 = z
 //   6 grain_amt  0.4    grain contrast in [0, 1]
-//   7 ks         0.3    specular weight; shininess 32
+//   7 ks         0.3    specular weight (latewood: 0.5 ks); shininess 32
+//   cost: 16 gradient noises (3 octaves of ring wobble + 1 of grain, x4)
 //
-// voronoi (MATERIAL_VORONOI = 3): Worley cells over 3-D space; cells modulate colour and
-//   height, grooves along cell edges, speckle, bump-mapped and specular
+// voronoi (MATERIAL_VORONOI = 3): Worley cells over 3-D space; per-cell colour and height,
+//   grooves along the cell edges, fine rough speckle, bump-mapped and specular
 //   0 scale      6      cells per object unit
-//   1 jitter     0.9    feature-point jitter in [0, 1] (0: regular grid of cubes)
-//   2 groove     0.12   groove width (in F2 - F1, cell units)
+//   1 jitter     0.9    feature-point jitter in [0, 1] (0: a regular grid of cubes)
+//   2 groove     0.12   groove width, in F2 - F1 (cell units)
 //   3 bump       1.0    bump strength
 //   4 seed       0      seed (integer-valued)
 //   5 variation  1.0    per-cell colour variation in [0, 1]
-//   6 roughness  0.5    fine bumpy roughness in [0, 1]
-//   7 ks         0.5    specular weight on cells (grooves get 0.2 ks); shininess 48
+//   6 roughness  0.5    fine roughness in [0, 1] (bumps and speckle)
+//   7 ks         0.5    specular weight on cells (grooves: 0.2 ks); shininess 48
+//   cost: 4 x (27-cell Worley search + 1 gradient noise)
 
+#ifndef MT_GENERIC_BODY
 #ifndef MATERIALS_CL
 #define MATERIALS_CL
 
@@ -85,14 +112,7 @@
 
 #pragma OPENCL FP_CONTRACT OFF
 
-// {{{ material record and ids
-
-typedef struct {
-    float3 albedo;     // linear RGB in [0, 1]
-    float3 normal;     // bumped normal, object space, unit
-    float ks;          // specular weight
-    float shininess;   // Blinn-Phong exponent
-} Material;
+// {{{ ids and constants
 
 #define MATERIAL_BRICK 0
 #define MATERIAL_MARBLE_CHECKER 1
@@ -105,273 +125,114 @@ typedef struct {
 #define MT_EPS (1.0f / 256.0f)
 #define MT_INV_EPS 256.0f
 
-// }}}
+// Parameter i as a seed (uint, per lane); used in the generic body.
+#define MT_SEED(i) NZ_AS_U(NZ_TO_I(MT_PRM(i)))
 
-// {{{ helpers (explicit operation order, so NumPy can mirror them)
-
-inline float mt_dot(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-
-inline float3 mt_normalize(float3 v) { return v * (1.0f / sqrt(mt_dot(v, v))); }
-
-inline float mt_clamp01(float x) { return fmin(fmax(x, 0.0f), 1.0f); }
-
-inline float mt_smoothstep(float e0, float e1, float x)
+// Lane k's parameter i in the 8-lane forms: prm[off[k] + i].
+NZ_INLINE float8 mt_gather_x8(__global const float* prm, int8 off, int i)
 {
-    float t = mt_clamp01((x - e0) / (e1 - e0));
-    return t * t * (3.0f - 2.0f * t);
-}
-
-inline float3 mt_mix3(float3 a, float3 b, float t) { return a + (b - a) * t; }
-
-inline uint mt_seed(__global const float* prm, int i) { return (uint)(int)prm[i]; }
-
-// n' = normalize(n - s (g - (g.n) n)) with g the forward-difference gradient of H.
-inline float3 mt_bump(float3 n, float h0, float hx, float hy, float hz, float s)
-{
-    float3 g = (float3)((hx - h0) * MT_INV_EPS, (hy - h0) * MT_INV_EPS, (hz - h0) * MT_INV_EPS);
-    float gn = mt_dot(g, n);
-    float3 t = g - n * gn;
-    return mt_normalize(n - t * s);
+    return (float8)(prm[off.s0 + i], prm[off.s1 + i], prm[off.s2 + i], prm[off.s3 + i],
+                    prm[off.s4 + i], prm[off.s5 + i], prm[off.s6 + i], prm[off.s7 + i]);
 }
 
 // }}}
 
-// {{{ brick
+// {{{ the two instantiations (the same type macros as noise.cl)
 
-typedef struct { float e; float pit; float wn; float rough; float2 cell; } BrickFields;
+#define NZ_T float
+#define NZ_TI int
+#define NZ_TU uint
+#define NZ_LN(name) name
+#define NZ_TO_I(x) ((int)(x))
+#define NZ_TO_F(x) ((float)(x))
+#define NZ_AS_U(x) as_uint(x)
+#define MT_PRM_DECL __global const float* prm
+#define MT_PRM(i) prm[i]
+#define MT_GENERIC_BODY
+#include "materials.cl"
+#undef MT_GENERIC_BODY
+#undef NZ_T
+#undef NZ_TI
+#undef NZ_TU
+#undef NZ_LN
+#undef NZ_TO_I
+#undef NZ_TO_F
+#undef NZ_AS_U
+#undef MT_PRM_DECL
+#undef MT_PRM
 
-// Height in brick lengths; fills the fields the albedo needs.
-inline float brick_height(float3 q, float aspect, float inv_aspect, float mortar, float thr,
-                          uint seed, BrickFields* f)
-{
-    float v = q.y * inv_aspect;
-    float row = floor(v);
-    float odd = row - 2.0f * floor(row * 0.5f);          // running bond: odd rows shifted
-    float u = q.x + 0.5f * odd;
-    float col = floor(u);
-    float fu = u - col, fv = v - row;
-    float du = fmin(fu, 1.0f - fu);
-    float dv = fmin(fv, 1.0f - fv) * aspect;
-    float d = fmin(du, dv);                                // distance to the joint centre line
-
-    float wn = nz_value3(q * 4.0f, seed + 11u);            // mortar width and colour noise
-    float w = 0.5f * mortar * (1.0f + 0.5f * wn);
-    float e = mt_smoothstep(w, w + 0.04f, d);              // 0 in mortar, 1 on brick face
-
-    float rough = nz_fbm3(q * 16.0f, 2, seed + 21u);       // fine surface grain
-    float pn = NZ_GRAD_SCALE * nz_grad3(q * 10.0f, seed + 31u);
-    float pit = mt_smoothstep(thr, thr + 0.12f, pn) * e;    // pits on brick faces only
-
-    f->e = e; f->pit = pit; f->wn = wn; f->rough = rough; f->cell = (float2)(col, row);
-    return 0.05f * e - 0.04f * pit + 0.006f * rough;
-}
-
-void material_brick(float3 p, float3 n, __global const float* prm, Material* m)
-{
-    float scale = prm[0], aspect = prm[1], mortar = prm[2], pits = prm[3];
-    float bump = prm[4], variation = prm[6], ks = prm[7];
-    uint seed = mt_seed(prm, 5);
-    float inv_aspect = 1.0f / aspect;
-    float thr = 0.7f - 0.8f * pits;
-    float3 q = p * scale;
-
-    BrickFields f, fd;
-    float h0 = brick_height(q, aspect, inv_aspect, mortar, thr, seed, &f);
-    float hx = brick_height(q + (float3)(MT_EPS, 0.0f, 0.0f), aspect, inv_aspect, mortar, thr, seed, &fd);
-    float hy = brick_height(q + (float3)(0.0f, MT_EPS, 0.0f), aspect, inv_aspect, mortar, thr, seed, &fd);
-    float hz = brick_height(q + (float3)(0.0f, 0.0f, MT_EPS), aspect, inv_aspect, mortar, thr, seed, &fd);
-
-    // Per-brick random colour between dark red and orange, with brightness and burnt bricks.
-    uint hb = nz_hash3((int3)((int)f.cell.x, (int)f.cell.y, 0), seed);
-    float r1 = nz_u01(hb), r2 = nz_u01(nz_mix(hb ^ 0x5bd1e995u));
-    float burnt = (hb & 15u) == 0u ? 0.55f : 1.0f;
-    float t1 = 0.5f + variation * (r1 - 0.5f);
-    float b1 = (0.8f + variation * (0.4f * r2 - 0.2f)) * burnt;
-    float3 brick = mt_mix3((float3)(0.50f, 0.15f, 0.09f), (float3)(0.80f, 0.42f, 0.24f), t1) * b1;
-
-    float grime = nz_fbm3(q * 6.0f, 3, seed + 41u);
-    brick = brick * (0.85f + 0.5f * grime + 0.3f * f.rough);
-    brick = brick * (1.0f - 0.7f * f.pit);
-
-    float3 mortar_c = (float3)(0.62f, 0.60f, 0.56f) * (0.85f + 0.25f * f.wn + 0.2f * f.rough);
-    float3 a = mt_mix3(mortar_c, brick, f.e);
-    m->albedo = (float3)(mt_clamp01(a.x), mt_clamp01(a.y), mt_clamp01(a.z));
-    m->normal = mt_bump(n, h0, hx, hy, hz, bump);
-    m->ks = ks * (0.3f + 0.7f * f.e) * (1.0f - 0.8f * f.pit);
-    m->shininess = 24.0f;
-}
+#define NZ_T float8
+#define NZ_TI int8
+#define NZ_TU uint8
+#define NZ_LN(name) name##_x8
+#define NZ_TO_I(x) convert_int8(x)
+#define NZ_TO_F(x) convert_float8(x)
+#define NZ_AS_U(x) as_uint8(x)
+#define MT_PRM_DECL __global const float* prm, int8 off
+#define MT_PRM(i) mt_gather_x8(prm, off, i)
+#define MT_GENERIC_BODY
+#include "materials.cl"
+#undef MT_GENERIC_BODY
+#undef NZ_T
+#undef NZ_TI
+#undef NZ_TU
+#undef NZ_LN
+#undef NZ_TO_I
+#undef NZ_TO_F
+#undef NZ_AS_U
+#undef MT_PRM_DECL
+#undef MT_PRM
 
 // }}}
 
-// {{{ marble checker
+// {{{ one-sample API
 
-typedef struct { float groove; float2 tile; } MarbleFields;
+typedef struct {
+    float3 albedo;     // linear RGB in [0, 1]
+    float3 normal;     // bumped normal, object space, unit
+    float ks;          // specular weight
+    float shininess;   // Blinn-Phong exponent
+} Material;
 
-inline float marble_height(float3 q, float grout, uint seed, MarbleFields* f)
+NZ_INLINE void mt_to_material(const Material_lanes* o, Material* m)
 {
-    float tx = floor(q.x), ty = floor(q.y);
-    float fx = q.x - tx, fy = q.y - ty;
-    float d = fmin(fmin(fx, 1.0f - fx), fmin(fy, 1.0f - fy));
-    float gw = 0.5f * grout;
-    float groove = mt_smoothstep(gw, gw + 0.01f, d);       // 0 in the grout line
-    float uneven = nz_fbm3(q * 3.0f, 2, seed + 51u);
-    f->groove = groove; f->tile = (float2)(tx, ty);
-    return 0.01f * groove + 0.003f * uneven;
+    m->albedo = (float3)(o->ar, o->ag, o->ab);
+    m->normal = (float3)(o->nx, o->ny, o->nz);
+    m->ks = o->ks;
+    m->shininess = o->shininess;
 }
 
-void material_marble_checker(float3 p, float3 n, __global const float* prm, Material* m)
+NZ_INLINE void material_brick(float3 p, float3 n, __global const float* prm, Material* m)
 {
-    float scale = prm[0], veins = prm[1], turb_amt = prm[2], bump = prm[3];
-    float grout = prm[5], contrast = prm[6], ks = prm[7];
-    uint seed = mt_seed(prm, 4);
-    float3 q = p * scale;
-
-    MarbleFields f, fd;
-    float h0 = marble_height(q, grout, seed, &f);
-    float hx = marble_height(q + (float3)(MT_EPS, 0.0f, 0.0f), grout, seed, &fd);
-    float hy = marble_height(q + (float3)(0.0f, MT_EPS, 0.0f), grout, seed, &fd);
-    float hz = marble_height(q + (float3)(0.0f, 0.0f, MT_EPS), grout, seed, &fd);
-
-    float s = f.tile.x + f.tile.y;
-    float parity = s - 2.0f * floor(s * 0.5f);              // 0 or 1: checker
-    uint ht = nz_hash3((int3)((int)f.tile.x, (int)f.tile.y, 0), seed);
-    float phase0 = 8.0f * nz_u01(ht);                       // each tile cut from elsewhere
-
-    float t = nz_turb3(q * 2.0f, 5, seed + 61u);
-    float x = (q.x + 0.5f * q.y + q.z * 0.25f) * veins + turb_amt * t + phase0;
-    float v1 = 1.0f - nz_wave(x);
-    float v2 = v1 * v1;
-    float vein = v2 * v2 * v2 * contrast;                   // thin veins near wave minima
-
-    float3 base_a = (float3)(0.90f, 0.88f, 0.84f), vein_a = (float3)(0.38f, 0.38f, 0.44f);
-    float3 base_b = (float3)(0.14f, 0.19f, 0.16f), vein_b = (float3)(0.70f, 0.74f, 0.68f);
-    float3 base = mt_mix3(base_a, base_b, parity);
-    float3 vc = mt_mix3(vein_a, vein_b, parity);
-    float3 c = mt_mix3(base * (0.9f + 0.3f * t), vc, vein);
-    float3 a = mt_mix3((float3)(0.30f, 0.30f, 0.29f), c, f.groove);
-    m->albedo = (float3)(mt_clamp01(a.x), mt_clamp01(a.y), mt_clamp01(a.z));
-    m->normal = mt_bump(n, h0, hx, hy, hz, bump);
-    m->ks = ks * (0.15f + 0.85f * f.groove);
-    m->shininess = 80.0f;
+    Material_lanes o;
+    brick_lanes(p.x, p.y, p.z, n.x, n.y, n.z, prm, &o);
+    mt_to_material(&o, m);
 }
 
-// }}}
-
-// {{{ wood
-
-typedef struct { float late; float grain; } WoodFields;
-
-inline float wood_height(float3 q, int axis, float distortion, float grain_f, float grain_amt,
-                         uint seed, WoodFields* f)
+NZ_INLINE void material_marble_checker(float3 p, float3 n, __global const float* prm, Material* m)
 {
-    float along = axis == 0 ? q.x : (axis == 1 ? q.y : q.z);
-    float a = axis == 0 ? q.y : q.x;
-    float b = axis == 2 ? q.y : q.z;
-    float wob = nz_fbm3((float3)(a * 0.8f, b * 0.8f, along * 0.15f), 3, seed + 71u);
-    float r = sqrt(a * a + b * b) + distortion * wob;
-    float t = nz_frac(r);
-    float late = mt_smoothstep(0.55f, 0.9f, t) - mt_smoothstep(0.95f, 1.0f, t);  // latewood band
-    float gn = NZ_GRAD_SCALE
-             * nz_grad3((float3)(a * grain_f, b * grain_f, along * (grain_f * 0.04f)), seed + 81u);
-    float grain = gn * grain_amt;
-    f->late = late; f->grain = grain;
-    return 0.02f * late - 0.004f * grain;
+    Material_lanes o;
+    marble_checker_lanes(p.x, p.y, p.z, n.x, n.y, n.z, prm, &o);
+    mt_to_material(&o, m);
 }
 
-void material_wood(float3 p, float3 n, __global const float* prm, Material* m)
+NZ_INLINE void material_wood(float3 p, float3 n, __global const float* prm, Material* m)
 {
-    float scale = prm[0], distortion = prm[1], grain_f = prm[2], bump = prm[3];
-    float grain_amt = prm[6], ks = prm[7];
-    uint seed = mt_seed(prm, 4);
-    int axis = clamp((int)prm[5], 0, 2);
-    float3 q = p * scale;
-
-    WoodFields f, fd;
-    float h0 = wood_height(q, axis, distortion, grain_f, grain_amt, seed, &f);
-    float hx = wood_height(q + (float3)(MT_EPS, 0.0f, 0.0f), axis, distortion, grain_f, grain_amt, seed, &fd);
-    float hy = wood_height(q + (float3)(0.0f, MT_EPS, 0.0f), axis, distortion, grain_f, grain_amt, seed, &fd);
-    float hz = wood_height(q + (float3)(0.0f, 0.0f, MT_EPS), axis, distortion, grain_f, grain_amt, seed, &fd);
-
-    float3 light = (float3)(0.80f, 0.58f, 0.35f), dark = (float3)(0.40f, 0.22f, 0.10f);
-    float3 c = mt_mix3(light, dark, 0.85f * f.late) * (1.0f - 0.5f * f.grain);
-    m->albedo = (float3)(mt_clamp01(c.x), mt_clamp01(c.y), mt_clamp01(c.z));
-    m->normal = mt_bump(n, h0, hx, hy, hz, bump);
-    m->ks = ks * (1.0f - 0.5f * f.late);
-    m->shininess = 32.0f;
+    Material_lanes o;
+    wood_lanes(p.x, p.y, p.z, n.x, n.y, n.z, prm, &o);
+    mt_to_material(&o, m);
 }
 
-// }}}
-
-// {{{ voronoi
-
-typedef struct { float groove; uint id; float rough; } VoronoiFields;
-
-// Worley F1, F2 over the 27 cells around q; feature point of cell c at
-// c + 0.5 + jitter (u - 0.5), u from 3 x 10 hash bits.  Branch-free updates.
-inline float voronoi_height(float3 q, float jitter, float groove_w, float roughness, uint seed,
-                            VoronoiFields* f)
+NZ_INLINE void material_voronoi(float3 p, float3 n, __global const float* prm, Material* m)
 {
-    float3 fl = floor(q);
-    int3 c = convert_int3(fl);
-    float3 fr = q - fl;
-    float f1 = 1e30f, f2 = 1e30f;
-    uint id = 0u;
-    for (int dz = -1; dz <= 1; ++dz)
-    for (int dy = -1; dy <= 1; ++dy)
-    for (int dx = -1; dx <= 1; ++dx) {
-        uint h = nz_hash_parts((uint)(c.x + dx) * NZ_PX, (uint)(c.y + dy) * NZ_PY,
-                               (uint)(c.z + dz) * NZ_PZ, seed);
-        float ox = ((float)(h & 1023u) + 0.5f) * (1.0f / 1024.0f) - 0.5f;
-        float oy = ((float)((h >> 10) & 1023u) + 0.5f) * (1.0f / 1024.0f) - 0.5f;
-        float oz = ((float)((h >> 20) & 1023u) + 0.5f) * (1.0f / 1024.0f) - 0.5f;
-        float ex = ((float)dx + 0.5f + jitter * ox) - fr.x;
-        float ey = ((float)dy + 0.5f + jitter * oy) - fr.y;
-        float ez = ((float)dz + 0.5f + jitter * oz) - fr.z;
-        float d2 = ex * ex + ey * ey + ez * ez;
-        f2 = fmin(f2, fmax(f1, d2));
-        id = d2 < f1 ? h : id;
-        f1 = fmin(f1, d2);
-    }
-    float edge = sqrt(f2) - sqrt(f1);
-    float groove = mt_smoothstep(0.0f, groove_w, edge);     // 0 on cell edges
-    float rough = roughness * NZ_GRAD_SCALE * nz_grad3(q * 12.0f, seed + 91u);
-    float cell_h = nz_u01(nz_mix(id));                     // per-cell height
-    f->groove = groove; f->id = id; f->rough = rough;
-    return groove * (0.04f + 0.03f * cell_h) + 0.004f * rough;
+    Material_lanes o;
+    voronoi_lanes(p.x, p.y, p.z, n.x, n.y, n.z, prm, &o);
+    mt_to_material(&o, m);
 }
 
-void material_voronoi(float3 p, float3 n, __global const float* prm, Material* m)
-{
-    float scale = prm[0], jitter = prm[1], groove_w = prm[2], bump = prm[3];
-    float variation = prm[5], roughness = prm[6], ks = prm[7];
-    uint seed = mt_seed(prm, 4);
-    float3 q = p * scale;
-
-    VoronoiFields f, fd;
-    float h0 = voronoi_height(q, jitter, groove_w, roughness, seed, &f);
-    float hx = voronoi_height(q + (float3)(MT_EPS, 0.0f, 0.0f), jitter, groove_w, roughness, seed, &fd);
-    float hy = voronoi_height(q + (float3)(0.0f, MT_EPS, 0.0f), jitter, groove_w, roughness, seed, &fd);
-    float hz = voronoi_height(q + (float3)(0.0f, 0.0f, MT_EPS), jitter, groove_w, roughness, seed, &fd);
-
-    uint hc = nz_mix(f.id ^ 0x27d4eb2fu);
-    float r1 = nz_u01(hc), r2 = nz_u01(nz_mix(hc));
-    float t1 = 0.5f + variation * (r1 - 0.5f);
-    float b1 = 0.75f + variation * (0.5f * r2 - 0.25f);
-    float3 cell = mt_mix3((float3)(0.08f, 0.42f, 0.48f), (float3)(0.88f, 0.66f, 0.20f), t1) * b1;
-    cell = cell * (0.9f + 0.25f * f.rough);
-    float3 a = mt_mix3((float3)(0.07f, 0.05f, 0.04f), cell, f.groove);
-    m->albedo = (float3)(mt_clamp01(a.x), mt_clamp01(a.y), mt_clamp01(a.z));
-    m->normal = mt_bump(n, h0, hx, hy, hz, bump);
-    m->ks = ks * (0.2f + 0.8f * f.groove);
-    m->shininess = 48.0f;
-}
-
-// }}}
-
-// {{{ dispatch
-
-// Static layer of material `kind` (MATERIAL_*); unknown kinds give a flat magenta.
-void material_static(int kind, float3 p, float3 n, __global const float* prm, Material* m)
+// Static layer of material `kind` (MATERIAL_*); an unknown kind gives flat magenta.
+NZ_INLINE void material_static(int kind, float3 p, float3 n, __global const float* prm,
+                               Material* m)
 {
     switch (kind) {
     case MATERIAL_BRICK: material_brick(p, n, prm, m); break;
@@ -383,24 +244,70 @@ void material_static(int kind, float3 p, float3 n, __global const float* prm, Ma
     }
 }
 
+NZ_INLINE float3 lighting(Material m, float3 n_world, float3 pos_world, float3 eye_world,
+                          float3 light_pos_world, float3 light_color, float ambient)
+{
+    Material_lanes o;
+    o.ar = m.albedo.x; o.ag = m.albedo.y; o.ab = m.albedo.z;
+    o.nx = m.normal.x; o.ny = m.normal.y; o.nz = m.normal.z;
+    o.ks = m.ks; o.shininess = m.shininess;
+    float r, g, b;
+    lighting_lanes(&o, n_world.x, n_world.y, n_world.z, pos_world.x, pos_world.y, pos_world.z,
+                   eye_world, light_pos_world, light_color, ambient, &r, &g, &b);
+    return (float3)(r, g, b);
+}
+
 // }}}
 
-// {{{ lighting (dynamic layer)
+// {{{ eight-sample API
 
-// ambient * albedo + light_color * (albedo * max(n.l, 0) + ks * max(n.h, 0)^shininess),
-// the specular term only where n.l > 0; clamped to [0, 1].  n_world: the bumped normal
-// carried to world space by the caller (unit); positions in world space.
-float3 lighting(Material m, float3 n_world, float3 pos_world, float3 eye_world,
-                float3 light_pos_world, float3 light_color, float ambient)
+typedef Material_lanes_x8 Material_x8;
+
+#define MT_X8_ARGS float8 px, float8 py, float8 pz, float8 nx, float8 ny, float8 nz, \
+                   __global const float* prm, int8 off, Material_x8* m
+NZ_INLINE void material_brick_x8(MT_X8_ARGS) { brick_lanes_x8(px, py, pz, nx, ny, nz, prm, off, m); }
+NZ_INLINE void material_marble_checker_x8(MT_X8_ARGS) { marble_checker_lanes_x8(px, py, pz, nx, ny, nz, prm, off, m); }
+NZ_INLINE void material_wood_x8(MT_X8_ARGS) { wood_lanes_x8(px, py, pz, nx, ny, nz, prm, off, m); }
+NZ_INLINE void material_voronoi_x8(MT_X8_ARGS) { voronoi_lanes_x8(px, py, pz, nx, ny, nz, prm, off, m); }
+
+// Lane k keeps t's values where take[k] is true (-1).
+NZ_INLINE void mt_merge_x8(Material_x8* m, const Material_x8* t, int8 take)
 {
-    float3 l = mt_normalize(light_pos_world - pos_world);
-    float3 v = mt_normalize(eye_world - pos_world);
-    float3 h = mt_normalize(l + v);
-    float ndl = mt_dot(n_world, l);
-    float ndh = fmax(mt_dot(n_world, h), 0.0f);
-    float spec = ndl > 0.0f ? m.ks * pow(ndh, m.shininess) : 0.0f;
-    float3 c = m.albedo * ambient + light_color * (m.albedo * fmax(ndl, 0.0f) + spec);
-    return (float3)(mt_clamp01(c.x), mt_clamp01(c.y), mt_clamp01(c.z));
+    m->ar = take ? t->ar : m->ar; m->ag = take ? t->ag : m->ag; m->ab = take ? t->ab : m->ab;
+    m->nx = take ? t->nx : m->nx; m->ny = take ? t->ny : m->ny; m->nz = take ? t->nz : m->nz;
+    m->ks = take ? t->ks : m->ks; m->shininess = take ? t->shininess : m->shininess;
+}
+
+NZ_INLINE int mt_any_x8(int8 c)
+{
+    return (c.s0 | c.s1 | c.s2 | c.s3 | c.s4 | c.s5 | c.s6 | c.s7) != 0;
+}
+
+// Lane k gets material kind[k] (unknown kinds: flat magenta).  Each kind present among the
+// 8 lanes costs one 8-lane evaluation, so group samples of one material together.
+NZ_INLINE void material_static_x8(int8 kind, MT_X8_ARGS)
+{
+    m->ar = 1.0f; m->ag = 0.0f; m->ab = 1.0f;
+    m->nx = nx; m->ny = ny; m->nz = nz; m->ks = 0.0f; m->shininess = 1.0f;
+    Material_x8 t;
+    int8 take = kind == MATERIAL_BRICK;
+    if (mt_any_x8(take)) { material_brick_x8(px, py, pz, nx, ny, nz, prm, off, &t); mt_merge_x8(m, &t, take); }
+    take = kind == MATERIAL_MARBLE_CHECKER;
+    if (mt_any_x8(take)) { material_marble_checker_x8(px, py, pz, nx, ny, nz, prm, off, &t); mt_merge_x8(m, &t, take); }
+    take = kind == MATERIAL_WOOD;
+    if (mt_any_x8(take)) { material_wood_x8(px, py, pz, nx, ny, nz, prm, off, &t); mt_merge_x8(m, &t, take); }
+    take = kind == MATERIAL_VORONOI;
+    if (mt_any_x8(take)) { material_voronoi_x8(px, py, pz, nx, ny, nz, prm, off, &t); mt_merge_x8(m, &t, take); }
+}
+#undef MT_X8_ARGS
+
+NZ_INLINE void lighting_x8(const Material_x8* m, float8 nwx, float8 nwy, float8 nwz,
+                           float8 px, float8 py, float8 pz, float3 eye_world,
+                           float3 light_pos_world, float3 light_color, float ambient,
+                           float8* r, float8* g, float8* b)
+{
+    lighting_lanes_x8(m, nwx, nwy, nwz, px, py, pz, eye_world, light_pos_world, light_color,
+                      ambient, r, g, b);
 }
 
 // }}}
@@ -408,3 +315,319 @@ float3 lighting(Material m, float3 n_world, float3 pos_world, float3 eye_world,
 #pragma OPENCL FP_CONTRACT DEFAULT
 
 #endif // MATERIALS_CL
+#else // MT_GENERIC_BODY: the generic body, in NZ_T (float or float8), NZ_TI, NZ_TU.
+
+// {{{ material record (one lane or eight)
+
+typedef struct {
+    NZ_T ar, ag, ab;      // albedo, linear RGB in [0, 1]
+    NZ_T nx, ny, nz;      // bumped normal, object space, unit
+    NZ_T ks;              // specular weight
+    NZ_T shininess;       // Blinn-Phong exponent
+} NZ_LN(Material_lanes);
+
+// }}}
+
+// {{{ helpers
+
+NZ_INLINE NZ_T NZ_LN(mt_mix)(NZ_T a, NZ_T b, NZ_T t) { return a + (b - a) * t; }
+
+// Store a clamped albedo and the bumped normal
+//   n' = normalize(n - s (g - (g.n) n)),  g = (hx - h0, hy - h0, hz - h0) / eps,
+// n normalized first (interpolated normals are not quite unit).
+NZ_INLINE void NZ_LN(mt_finish)(NZ_LN(Material_lanes)* m, NZ_T ar, NZ_T ag, NZ_T ab,
+                                NZ_T nx, NZ_T ny, NZ_T nz,
+                                NZ_T h0, NZ_T hx, NZ_T hy, NZ_T hz, NZ_T s)
+{
+    m->ar = NZ_LN(nz_clamp01)(ar);
+    m->ag = NZ_LN(nz_clamp01)(ag);
+    m->ab = NZ_LN(nz_clamp01)(ab);
+    NZ_T r = NZ_LN(nz_rsqrt)(nx * nx + ny * ny + nz * nz);
+    nx = nx * r; ny = ny * r; nz = nz * r;
+    NZ_T gx = (hx - h0) * MT_INV_EPS, gy = (hy - h0) * MT_INV_EPS, gz = (hz - h0) * MT_INV_EPS;
+    NZ_T gn = gx * nx + gy * ny + gz * nz;
+    NZ_T bx = nx - s * (gx - gn * nx);
+    NZ_T by = ny - s * (gy - gn * ny);
+    NZ_T bz = nz - s * (gz - gn * nz);
+    NZ_T rb = NZ_LN(nz_rsqrt)(bx * bx + by * by + bz * bz);
+    m->nx = bx * rb; m->ny = by * rb; m->nz = bz * rb;
+}
+
+// }}}
+
+// {{{ brick
+
+typedef struct { NZ_T e, pit, wn, rough; NZ_TI col, row; } NZ_LN(BrickFields);
+
+// Height in brick lengths at feature point (x, y, z) = scale * p; fills what the albedo needs.
+NZ_CALL NZ_T NZ_LN(brick_height)(NZ_T x, NZ_T y, NZ_T z, NZ_T aspect, NZ_T inv_aspect,
+                                 NZ_T mortar, NZ_T thr, NZ_T pit_depth, NZ_TU seed,
+                                 NZ_LN(BrickFields)* f)
+{
+    NZ_T v = y * inv_aspect;
+    NZ_T row = NZ_LN(nz_floor)(v);
+    NZ_T odd = row - 2.0f * NZ_LN(nz_floor)(row * 0.5f);   // running bond: odd rows shifted
+    NZ_T u = x + 0.5f * odd;
+    NZ_T col = NZ_LN(nz_floor)(u);
+    NZ_T fu = u - col, fv = v - row;
+    NZ_T du = NZ_LN(nz_min)(fu, 1.0f - fu);
+    NZ_T dv = NZ_LN(nz_min)(fv, 1.0f - fv) * aspect;
+    NZ_T d = NZ_LN(nz_min)(du, dv);                          // distance to the joint's centre
+
+    NZ_T wn = NZ_LN(nz_fbm)(x * 4.0f, y * 4.0f, z * 4.0f, 2, seed + 11u);   // mortar noise
+    NZ_T w = 0.5f * mortar * (1.0f + 1.2f * wn);
+    NZ_T e = NZ_LN(nz_smoothstep)(w, w + 0.04f, d);         // 0 in mortar, 1 on the face
+
+    NZ_T rough = NZ_LN(nz_fbm)(x * 16.0f, y * 16.0f, z * 16.0f, 3, seed + 21u);  // grain
+    NZ_T pn = NZ_LN(nz_fbm)(x * 8.0f, y * 8.0f, z * 8.0f, 2, seed + 31u);
+    NZ_T pit = NZ_LN(nz_smoothstep)(thr, thr + 0.1f, pn) * e * pit_depth;    // faces only
+
+    f->e = e; f->pit = pit; f->wn = wn; f->rough = rough;
+    f->col = NZ_TO_I(col); f->row = NZ_TO_I(row);
+    return 0.05f * e - 0.04f * pit + 0.006f * rough;
+}
+
+NZ_INLINE void NZ_LN(brick_lanes)(NZ_T px, NZ_T py, NZ_T pz, NZ_T nx, NZ_T ny, NZ_T nz,
+                                  MT_PRM_DECL, NZ_LN(Material_lanes)* m)
+{
+    NZ_T scale = MT_PRM(0), aspect = MT_PRM(1), mortar = MT_PRM(2), pits = MT_PRM(3);
+    NZ_T bump = MT_PRM(4), variation = MT_PRM(6), ks = MT_PRM(7);
+    NZ_TU seed = MT_SEED(5);
+    NZ_T inv_aspect = 1.0f / aspect;
+    NZ_T thr = 0.5f - 0.5f * pits;
+    NZ_T pit_depth = NZ_LN(nz_min)(8.0f * pits, (NZ_T)(1.0f));   // pits = 0: none at all
+    NZ_T x = px * scale, y = py * scale, z = pz * scale;
+
+    NZ_LN(BrickFields) f, fd;
+    NZ_T h0 = NZ_LN(brick_height)(x, y, z, aspect, inv_aspect, mortar, thr, pit_depth, seed, &f);
+    NZ_T hx = NZ_LN(brick_height)(x + MT_EPS, y, z, aspect, inv_aspect, mortar, thr, pit_depth, seed, &fd);
+    NZ_T hy = NZ_LN(brick_height)(x, y + MT_EPS, z, aspect, inv_aspect, mortar, thr, pit_depth, seed, &fd);
+    NZ_T hz = NZ_LN(brick_height)(x, y, z + MT_EPS, aspect, inv_aspect, mortar, thr, pit_depth, seed, &fd);
+
+    // Per-brick colour between dark red and orange, brightness, an occasional burnt brick.
+    NZ_TU hb = NZ_LN(nz_hash3i)(f.col, f.row, (NZ_TI)(0), seed);
+    NZ_T r1 = NZ_LN(nz_u01)(hb), r2 = NZ_LN(nz_u01)(NZ_LN(nz_mix)(hb ^ 0x5bd1e995u));
+    NZ_T burnt = (hb & 15u) == 0u ? (NZ_T)(0.55f) : (NZ_T)(1.0f);
+    NZ_T t = 0.5f + variation * (r1 - 0.5f);
+    NZ_T b = (0.8f + variation * (0.4f * r2 - 0.2f)) * burnt;
+    NZ_T grime = NZ_LN(nz_fbm)(x * 6.0f, y * 6.0f, z * 6.0f, 4, seed + 41u);
+    NZ_T k = b * (0.85f + 0.5f * grime + 0.3f * f.rough) * (1.0f - 0.7f * f.pit);
+    NZ_T br = NZ_LN(mt_mix)(0.50f, 0.80f, t) * k;
+    NZ_T bg = NZ_LN(mt_mix)(0.15f, 0.42f, t) * k;
+    NZ_T bb = NZ_LN(mt_mix)(0.09f, 0.24f, t) * k;
+
+    NZ_T km = 0.85f + 0.25f * f.wn + 0.2f * f.rough;       // mortar colour
+    NZ_T mr = 0.62f * km, mg = 0.60f * km, mb = 0.56f * km;
+    NZ_LN(mt_finish)(m, NZ_LN(mt_mix)(mr, br, f.e), NZ_LN(mt_mix)(mg, bg, f.e),
+                     NZ_LN(mt_mix)(mb, bb, f.e), nx, ny, nz, h0, hx, hy, hz, bump);
+    m->ks = ks * (0.3f + 0.7f * f.e) * (1.0f - 0.8f * f.pit);
+    m->shininess = 24.0f;
+}
+
+// }}}
+
+// {{{ marble checker
+
+typedef struct { NZ_T groove; NZ_TI tx, ty; } NZ_LN(MarbleFields);
+
+NZ_CALL NZ_T NZ_LN(marble_height)(NZ_T x, NZ_T y, NZ_T z, NZ_T grout, NZ_TU seed,
+                                    NZ_LN(MarbleFields)* f)
+{
+    NZ_T tx = NZ_LN(nz_floor)(x), ty = NZ_LN(nz_floor)(y);
+    NZ_T fx = x - tx, fy = y - ty;
+    NZ_T d = NZ_LN(nz_min)(NZ_LN(nz_min)(fx, 1.0f - fx), NZ_LN(nz_min)(fy, 1.0f - fy));
+    NZ_T gw = 0.5f * grout;
+    NZ_T groove = NZ_LN(nz_smoothstep)((NZ_T)(gw), (NZ_T)(gw + 0.01f), d);  // 0 in grout
+    NZ_T uneven = NZ_LN(nz_fbm)(x * 3.0f, y * 3.0f, z * 3.0f, 3, seed + 51u);
+    f->groove = groove; f->tx = NZ_TO_I(tx); f->ty = NZ_TO_I(ty);
+    return 0.01f * groove + 0.008f * uneven;
+}
+
+NZ_INLINE void NZ_LN(marble_checker_lanes)(NZ_T px, NZ_T py, NZ_T pz, NZ_T nx, NZ_T ny,
+                                           NZ_T nz, MT_PRM_DECL, NZ_LN(Material_lanes)* m)
+{
+    NZ_T scale = MT_PRM(0), veins = MT_PRM(1), turb_amt = MT_PRM(2), bump = MT_PRM(3);
+    NZ_T grout = MT_PRM(5), contrast = MT_PRM(6), ks = MT_PRM(7);
+    NZ_TU seed = MT_SEED(4);
+    NZ_T x = px * scale, y = py * scale, z = pz * scale;
+
+    NZ_LN(MarbleFields) f, fd;
+    NZ_T h0 = NZ_LN(marble_height)(x, y, z, grout, seed, &f);
+    NZ_T hx = NZ_LN(marble_height)(x + MT_EPS, y, z, grout, seed, &fd);
+    NZ_T hy = NZ_LN(marble_height)(x, y + MT_EPS, z, grout, seed, &fd);
+    NZ_T hz = NZ_LN(marble_height)(x, y, z + MT_EPS, grout, seed, &fd);
+
+    NZ_TI dark = ((f.tx + f.ty) & 1) != 0;                 // the checker
+    NZ_T phase0 = 8.0f * NZ_LN(nz_u01)(NZ_LN(nz_hash3i)(f.tx, f.ty, (NZ_TI)(0), seed));
+    NZ_T t = NZ_LN(nz_turb)(x * 2.0f, y * 2.0f, z * 2.0f, 6, seed + 61u);
+    NZ_T ph = (x + 0.5f * y + 0.25f * z) * veins + turb_amt * t + phase0;
+    NZ_T v1 = 1.0f - NZ_LN(nz_wave)(ph);
+    NZ_T v2 = v1 * v1;
+    NZ_T vein = v2 * v2 * v2 * contrast;                    // thin veins at the wave's minima
+
+    NZ_T cloud = 0.9f + 0.3f * t;
+    NZ_T br = dark ? (NZ_T)(0.14f) : (NZ_T)(0.90f);
+    NZ_T bg = dark ? (NZ_T)(0.19f) : (NZ_T)(0.88f);
+    NZ_T bb = dark ? (NZ_T)(0.16f) : (NZ_T)(0.84f);
+    NZ_T vr = dark ? (NZ_T)(0.70f) : (NZ_T)(0.38f);
+    NZ_T vg = dark ? (NZ_T)(0.74f) : (NZ_T)(0.38f);
+    NZ_T vb = dark ? (NZ_T)(0.68f) : (NZ_T)(0.44f);
+    NZ_T cr = NZ_LN(mt_mix)(br * cloud, vr, vein);
+    NZ_T cg = NZ_LN(mt_mix)(bg * cloud, vg, vein);
+    NZ_T cb = NZ_LN(mt_mix)(bb * cloud, vb, vein);
+    NZ_LN(mt_finish)(m, NZ_LN(mt_mix)(0.30f, cr, f.groove), NZ_LN(mt_mix)(0.30f, cg, f.groove),
+                     NZ_LN(mt_mix)(0.29f, cb, f.groove), nx, ny, nz, h0, hx, hy, hz, bump);
+    m->ks = ks * (0.15f + 0.85f * f.groove);
+    m->shininess = 80.0f;
+}
+
+// }}}
+
+// {{{ wood
+
+typedef struct { NZ_T late, grain; } NZ_LN(WoodFields);
+
+NZ_CALL NZ_T NZ_LN(wood_height)(NZ_T x, NZ_T y, NZ_T z, NZ_TI axis, NZ_T distortion,
+                                  NZ_T grain_f, NZ_T grain_amt, NZ_TU seed,
+                                  NZ_LN(WoodFields)* f)
+{
+    NZ_T along = axis == 0 ? x : (axis == 1 ? y : z);
+    NZ_T a = axis == 0 ? y : x;
+    NZ_T b = axis == 2 ? y : z;
+    NZ_T wob = NZ_LN(nz_fbm)(a * 0.8f, b * 0.8f, along * 0.15f, 3, seed + 71u);
+    NZ_T r = NZ_LN(nz_sqrt)(a * a + b * b) + distortion * wob;
+    NZ_T t = NZ_LN(nz_frac)(r);
+    NZ_T late = NZ_LN(nz_smoothstep)((NZ_T)(0.55f), (NZ_T)(0.9f), t)
+              - NZ_LN(nz_smoothstep)((NZ_T)(0.95f), (NZ_T)(1.0f), t);   // latewood band
+    NZ_T gn = NZ_LN(nz_grad)(a * grain_f, b * grain_f, along * (grain_f * 0.04f), seed + 81u);
+    NZ_T grain = gn * grain_amt;
+    f->late = late; f->grain = grain;
+    return 0.02f * late - 0.004f * grain;
+}
+
+NZ_INLINE void NZ_LN(wood_lanes)(NZ_T px, NZ_T py, NZ_T pz, NZ_T nx, NZ_T ny, NZ_T nz,
+                                 MT_PRM_DECL, NZ_LN(Material_lanes)* m)
+{
+    NZ_T scale = MT_PRM(0), distortion = MT_PRM(1), grain_f = MT_PRM(2), bump = MT_PRM(3);
+    NZ_T grain_amt = MT_PRM(6), ks = MT_PRM(7);
+    NZ_TU seed = MT_SEED(4);
+    NZ_TI axis = NZ_TO_I(MT_PRM(5));
+    axis = axis < 0 ? (NZ_TI)(0) : (axis > 2 ? (NZ_TI)(2) : axis);
+    NZ_T x = px * scale, y = py * scale, z = pz * scale;
+
+    NZ_LN(WoodFields) f, fd;
+    NZ_T h0 = NZ_LN(wood_height)(x, y, z, axis, distortion, grain_f, grain_amt, seed, &f);
+    NZ_T hx = NZ_LN(wood_height)(x + MT_EPS, y, z, axis, distortion, grain_f, grain_amt, seed, &fd);
+    NZ_T hy = NZ_LN(wood_height)(x, y + MT_EPS, z, axis, distortion, grain_f, grain_amt, seed, &fd);
+    NZ_T hz = NZ_LN(wood_height)(x, y, z + MT_EPS, axis, distortion, grain_f, grain_amt, seed, &fd);
+
+    NZ_T tl = 0.85f * f.late, k = 1.0f - 0.5f * f.grain;
+    NZ_LN(mt_finish)(m, NZ_LN(mt_mix)(0.80f, 0.40f, tl) * k, NZ_LN(mt_mix)(0.58f, 0.22f, tl) * k,
+                     NZ_LN(mt_mix)(0.35f, 0.10f, tl) * k, nx, ny, nz, h0, hx, hy, hz, bump);
+    m->ks = ks * (1.0f - 0.5f * f.late);
+    m->shininess = 32.0f;
+}
+
+// }}}
+
+// {{{ voronoi
+
+typedef struct { NZ_T groove, rough; NZ_TU id; } NZ_LN(VoronoiFields);
+
+// Worley F1, F2 over the 27 cells around q; the feature point of cell c is at
+// c + 0.5 + jitter (u - 0.5), u from 3 x 10 hash bits.  Branch-free updates.
+NZ_CALL NZ_T NZ_LN(voronoi_height)(NZ_T x, NZ_T y, NZ_T z, NZ_T jitter, NZ_T groove_w,
+                                     NZ_T roughness, NZ_TU seed, NZ_LN(VoronoiFields)* f)
+{
+    NZ_T flx = NZ_LN(nz_floor)(x), fly = NZ_LN(nz_floor)(y), flz = NZ_LN(nz_floor)(z);
+    NZ_TI cx = NZ_TO_I(flx), cy = NZ_TO_I(fly), cz = NZ_TO_I(flz);
+    NZ_T fx = x - flx, fy = y - fly, fz = z - flz;
+    NZ_T f1 = 1e30f, f2 = 1e30f;
+    NZ_TU id = 0u;
+    for (int dz = -1; dz <= 1; ++dz) {
+        for (int dy = -1; dy <= 1; ++dy) {
+            for (int dx = -1; dx <= 1; ++dx) {
+                NZ_TU h = NZ_LN(nz_hash3i)(cx + dx, cy + dy, cz + dz, seed);
+                NZ_T ox = (NZ_TO_F(h & 1023u) + 0.5f) * (1.0f / 1024.0f) - 0.5f;
+                NZ_T oy = (NZ_TO_F((h >> 10) & 1023u) + 0.5f) * (1.0f / 1024.0f) - 0.5f;
+                NZ_T oz = (NZ_TO_F((h >> 20) & 1023u) + 0.5f) * (1.0f / 1024.0f) - 0.5f;
+                NZ_T ex = ((float)dx + 0.5f + jitter * ox) - fx;
+                NZ_T ey = ((float)dy + 0.5f + jitter * oy) - fy;
+                NZ_T ez = ((float)dz + 0.5f + jitter * oz) - fz;
+                NZ_T d2 = ex * ex + ey * ey + ez * ez;
+                f2 = NZ_LN(nz_min)(f2, NZ_LN(nz_max)(f1, d2));
+                id = d2 < f1 ? h : id;
+                f1 = NZ_LN(nz_min)(f1, d2);
+            }
+        }
+    }
+    NZ_T edge = NZ_LN(nz_sqrt)(f2) - NZ_LN(nz_sqrt)(f1);
+    NZ_T groove = NZ_LN(nz_smoothstep)((NZ_T)(0.0f), (NZ_T)(groove_w), edge);  // 0 on edges
+    NZ_T rough = roughness * NZ_LN(nz_grad)(x * 12.0f, y * 12.0f, z * 12.0f, seed + 91u);
+    NZ_T cell_h = NZ_LN(nz_u01)(NZ_LN(nz_mix)(id));          // per-cell height
+    f->groove = groove; f->id = id; f->rough = rough;
+    return groove * (0.04f + 0.03f * cell_h) + 0.004f * rough;
+}
+
+NZ_INLINE void NZ_LN(voronoi_lanes)(NZ_T px, NZ_T py, NZ_T pz, NZ_T nx, NZ_T ny, NZ_T nz,
+                                    MT_PRM_DECL, NZ_LN(Material_lanes)* m)
+{
+    NZ_T scale = MT_PRM(0), jitter = MT_PRM(1), groove_w = MT_PRM(2), bump = MT_PRM(3);
+    NZ_T variation = MT_PRM(5), roughness = MT_PRM(6), ks = MT_PRM(7);
+    NZ_TU seed = MT_SEED(4);
+    NZ_T x = px * scale, y = py * scale, z = pz * scale;
+
+    NZ_LN(VoronoiFields) f, fd;
+    NZ_T h0 = NZ_LN(voronoi_height)(x, y, z, jitter, groove_w, roughness, seed, &f);
+    NZ_T hx = NZ_LN(voronoi_height)(x + MT_EPS, y, z, jitter, groove_w, roughness, seed, &fd);
+    NZ_T hy = NZ_LN(voronoi_height)(x, y + MT_EPS, z, jitter, groove_w, roughness, seed, &fd);
+    NZ_T hz = NZ_LN(voronoi_height)(x, y, z + MT_EPS, jitter, groove_w, roughness, seed, &fd);
+
+    NZ_TU hc = NZ_LN(nz_mix)(f.id ^ 0x27d4eb2fu);
+    NZ_T r1 = NZ_LN(nz_u01)(hc), r2 = NZ_LN(nz_u01)(NZ_LN(nz_mix)(hc));
+    NZ_T t = 0.5f + variation * (r1 - 0.5f);
+    NZ_T k = (0.75f + variation * (0.5f * r2 - 0.25f)) * (0.9f + 0.25f * f.rough);
+    NZ_T cr = NZ_LN(mt_mix)(0.08f, 0.88f, t) * k;
+    NZ_T cg = NZ_LN(mt_mix)(0.42f, 0.66f, t) * k;
+    NZ_T cb = NZ_LN(mt_mix)(0.48f, 0.20f, t) * k;
+    NZ_LN(mt_finish)(m, NZ_LN(mt_mix)(0.07f, cr, f.groove), NZ_LN(mt_mix)(0.05f, cg, f.groove),
+                     NZ_LN(mt_mix)(0.04f, cb, f.groove), nx, ny, nz, h0, hx, hy, hz, bump);
+    m->ks = ks * (0.2f + 0.8f * f.groove);
+    m->shininess = 48.0f;
+}
+
+// }}}
+
+
+// {{{ lighting (dynamic layer)
+
+// c = ambient * albedo + light_color * (albedo * max(n.l, 0) + ks * max(n.h, 0)^shininess),
+// the specular term only where n.l > 0, clamped to [0, 1]; l, v, h: unit vectors to the
+// light, to the eye, and halfway.  (nwx, nwy, nwz): the bumped normal carried to world space
+// by the caller (unit); (px, py, pz) and the float3s: world space.
+NZ_INLINE void NZ_LN(lighting_lanes)(const NZ_LN(Material_lanes)* m, NZ_T nwx, NZ_T nwy,
+                                     NZ_T nwz, NZ_T px, NZ_T py, NZ_T pz, float3 eye,
+                                     float3 light_pos, float3 light_color, float ambient,
+                                     NZ_T* r, NZ_T* g, NZ_T* b)
+{
+    NZ_T lx = light_pos.x - px, ly = light_pos.y - py, lz = light_pos.z - pz;
+    NZ_T rl = NZ_LN(nz_rsqrt)(lx * lx + ly * ly + lz * lz);
+    lx = lx * rl; ly = ly * rl; lz = lz * rl;
+    NZ_T vx = eye.x - px, vy = eye.y - py, vz = eye.z - pz;
+    NZ_T rv = NZ_LN(nz_rsqrt)(vx * vx + vy * vy + vz * vz);
+    vx = vx * rv; vy = vy * rv; vz = vz * rv;
+    NZ_T hx = lx + vx, hy = ly + vy, hz = lz + vz;
+    NZ_T rh = NZ_LN(nz_rsqrt)(hx * hx + hy * hy + hz * hz);
+    hx = hx * rh; hy = hy * rh; hz = hz * rh;
+    NZ_T ndl = nwx * lx + nwy * ly + nwz * lz;
+    NZ_T ndh = nwx * hx + nwy * hy + nwz * hz;
+    NZ_T spec = ndl > 0.0f ? m->ks * NZ_LN(nz_pow)(ndh, m->shininess) : (NZ_T)(0.0f);
+    NZ_T diff = NZ_LN(nz_max)(ndl, (NZ_T)(0.0f));
+    *r = NZ_LN(nz_clamp01)(m->ar * ambient + light_color.x * (m->ar * diff + spec));
+    *g = NZ_LN(nz_clamp01)(m->ag * ambient + light_color.y * (m->ag * diff + spec));
+    *b = NZ_LN(nz_clamp01)(m->ab * ambient + light_color.z * (m->ab * diff + spec));
+}
+
+// }}}
+
+#endif // MT_GENERIC_BODY

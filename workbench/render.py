@@ -69,11 +69,7 @@ class Renderer:
         self.d_material = g.to_device(np.asarray([MATERIALS[o.material].id for o in scene.objects], np.int32))
         self.d_params = g.to_device(np.concatenate([o.params for o in scene.objects]).astype(np.float32))
         self.k_surface = g.kernel("surface.cl", "surface", self.defines)
-        shade_defines = dict(self.defines)
-        kinds = {MATERIALS[o.material].id for o in scene.objects}
-        if len(kinds) == 1:
-            shade_defines["SINGLE_MATERIAL"] = kinds.pop()
-        self.k_shade = g.kernel("shade.cl", "shade", shade_defines)
+        self.k_shade = g.kernel("shade.cl", "shade", self.defines)
         self._frames: dict[int, cla.Array] = {}
         self.rays_cast = 0
         self.shader_evals = 0
@@ -99,13 +95,15 @@ class Renderer:
         """(..., 6) float32 rays (origin, unnormalized direction) through screen positions px (..., 2)."""
         w2c, eye = self.scene.view(t)
         k = self.scene.intrinsics(self.width, self.height)
-        r = w2c[:, :3]
-        a = (px[..., 0].astype(np.float64) - k[0, 2]) / k[0, 0]
-        b = (px[..., 1].astype(np.float64) - k[1, 2]) / k[1, 1]
-        d = a[..., None] * r[0] + b[..., None] * r[1] + r[2]
+        r = w2c[:, :3].astype(np.float32)
         out = np.empty(px.shape[:-1] + (6,), np.float32)
         out[..., :3] = eye
-        out[..., 3:] = d
+        # [a, b, 1] @ R with a = (x - cx) / fx, b = (y - cy) / fy: one float32 matrix product
+        ab1 = np.empty(px.shape[:-1] + (3,), np.float32)
+        ab1[..., 0] = (px[..., 0] - np.float32(k[0, 2])) * np.float32(1.0 / k[0, 0])
+        ab1[..., 1] = (px[..., 1] - np.float32(k[1, 2])) * np.float32(1.0 / k[1, 1])
+        ab1[..., 2] = 1.0
+        out[..., 3:] = ab1 @ r
         return out
 
     # }}}
@@ -141,7 +139,7 @@ class Renderer:
         if out is None:
             out = g.empty((surf.n, 4), np.float32)
         g.run_1d("shade", self.k_shade, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
-              self.d_params, out)
+              self.d_params, out, per_item=8)
         self.shader_evals += surf.n
         return out
 
