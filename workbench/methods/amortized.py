@@ -117,6 +117,7 @@ class AmortizedSupersampling(Method):
         rec = [r.scene.frame_record(t, w, h), r.scene.frame_record(self.last_t if have else t, w, h)]
         rec += [r.scene.frame_record(tk if tk is not None else t, w, h) for tk in self.tau]
         frames = g.to_device(np.concatenate(rec))
+        lanes = g.to_device(self._lanes([tk if tk is not None else t for tk in self.tau]))
         has_buffer = sum(1 << k for k in range(K) if self.tau[k] is not None)
         defines = self._defines()
         n_prev, n_next = self.n_buf
@@ -125,7 +126,7 @@ class AmortizedSupersampling(Method):
 
         k_gather = g.kernel("amortized/gather.cl", "gather", defines)
         g.run("gather", k_gather, (w, h), surf_c.p_obj, surf_c.n_obj, surf_q.p_obj, surf_q.n_obj, sample, frames,
-              self.buffers, n_prev, np.int32(w), np.int32(h), np.int32(i), np.float32(self.params["depth_tol"]),
+              lanes, self.buffers, n_prev, np.int32(w), np.int32(h), np.int32(i), np.float32(self.params["depth_tol"]),
               np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail, self.aux, self.ring, np.int32(t % K))
 
         # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
@@ -153,6 +154,20 @@ class AmortizedSupersampling(Method):
         if self.dynamic:
             maps["residual"] = self.eps_hat.get().reshape(h, w)
         return self._rgb(self.color), evals, maps
+
+    def _lanes(self, taus: list[int]) -> np.ndarray:
+        """The four buffers' frames as float4 lanes (see gather.cl): intrinsics, then per object
+        the 3×4 object->camera map of frame τ_k, entry by entry."""
+        sc, w, h = self.r.scene, self.r.width, self.r.height
+        kmat = sc.intrinsics(w, h)
+        out = np.zeros((4 + 12 * len(sc.objects), 4), np.float64)
+        out[0:4] = np.array([kmat[0, 0], kmat[1, 1], kmat[0, 2], kmat[1, 2]])[:, None]
+        for k, tk in enumerate(taus):
+            w2c, _ = sc.view(tk)
+            for o in range(len(sc.objects)):
+                c = w2c @ sc.object_to_world(o, tk)  # 3×4
+                out[4 + 12 * o : 16 + 12 * o, k] = c.reshape(-1)
+        return out.astype(np.float32)
 
     def _adaptive_samples(self, t: int, centers: np.ndarray):
         r, g = self.r, self.r.gpu
