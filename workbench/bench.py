@@ -1,7 +1,7 @@
 """`workbench bench`: every method on the same frames of several sessions, one table of cost and quality.
 
-For each session: `workbench.run.run` (ground truth on every quality frame, every method in one
-process), then one row per method with PSNR, SSIM, ms per frame (median over frames), evaluations
+For each session: `workbench.run.run` (ground truth on every quality frame, jittered's α picked
+by a PSNR sweep, every method in one process), then one row per method with PSNR, SSIM, ms per frame (median over frames), evaluations
 and rays per pixel, bytes of state per pixel, and the ratios to `noaa` and `ss4` measured in the
 same run. Writes bench.csv and bench.md atomically, and the amortized method's bars (issue:
 amortized ≥ jittered + 2 dB on every motion and ≥ ss4 on 2 of 3; ≤ 1.2 evals/px on pan and
@@ -83,7 +83,7 @@ def markdown(rows: list[dict[str, Any]], bar_lines: list[str]) -> str:
 def bench(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool = True) -> list[str]:
     rows: list[dict[str, Any]] = []
     for name, s in sessions:
-        result = run(s, progress=progress)
+        result = run(s, progress=progress, sweep_jittered=True)  # jittered at its best α, as in the paper
         report.write_all(result, out_dir / name)
         rows += bench_rows(name, result.summary())
     bar_lines = bars(rows)

@@ -168,6 +168,9 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         // Step 3: f~(x_c) from the pixel center, radius 2 r_k; a failure asks for one more sample (§5.3).
         uint ok = reconstruct4(pc, r_lanes, 2.0f * r, width, height, r_buffers, npx, has_buffer, depth_tol, &f_acc);
         fail = (uchar)(~ok & 0xFu);
+        // The pixel's history exists only if some buffer reprojects its center: on a disocclusion
+        // the N found at pi_{t-1}(p) is the occluder's, not this surface's.
+        if (ok == 0u) n_prev = 0.0f;
     }
     // Step 2: b~(x_q), reverse reprojection of the quadrant center into every buffer, radius r_k.
     if (oq >= 0) {

@@ -44,8 +44,10 @@ __kernel void update(__global const float4* r_sample, __global const float4* r_n
     float n_prev = aux.z;
 
     // alpha (eq. 21, 26): a per-pixel rate in units of 1/(N+1); the buffer blend is K times it.
-    float rate = 1.0f;  // no valid history at the quadrant center: first sight, alpha = 1, N = 1 (§4.2.1)
-    if (bt.w > 0.0f && n_prev > 0.0f) {
+    // N and the rate belong to the pixel (all K buffers); a pixel never seen before starts at
+    // rate 1, N = 1 (§4.2.1).
+    float rate = 1.0f;
+    if (n_prev > 0.0f) {
         rate = fmax(1.0f / (n_prev + 1.0f), alpha_tau_b(r_alpha_slice, n_v, aux.xy));
 #ifdef DYNAMIC
         float eps = fabs(r_eps_hat[p]);
@@ -54,7 +56,10 @@ __kernel void update(__global const float4* r_sample, __global const float4* r_n
 #endif
         rate = fmin(rate, 1.0f);
     }
-    float alpha = fmin(1.0f, (float)K * rate);
+    // With no history weight at the quadrant center (e.g. in frames 1-3 the buffers already
+    // written sit on the zero edge of the r = 0.5 tent), b_i(t) takes the sample alone, but the
+    // pixel's N still counts it (eq. 8 below).
+    float alpha = bt.w > 0.0f ? fmin(1.0f, (float)K * rate) : 1.0f;
 
     // Step 2 (eq. 12): update b_i(t) in place, depth at the quadrant center of frame t.
     float3 b_new = alpha * s.xyz + (1.0f - alpha) * bt.xyz;
