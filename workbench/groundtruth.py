@@ -28,10 +28,15 @@ def cache_dir() -> Path:
     return Path(os.environ.get("WORKBENCH_CACHE", Path.home() / ".cache" / "amortized-workbench")) / "groundtruth"
 
 
+# The kernels a ground-truth frame depends on (a change to any method's passes keeps the cache).
+GT_SOURCES = ("surface.cl", "shade.cl", "materials.cl", "noise.cl", "accumulate.cl", "common/frame.cl",
+              "common/fastmath.cl")
+
+
 def _shader_digest() -> str:
     h = hashlib.sha256()
-    for p in sorted(SHADER_DIR.rglob("*.cl")):
-        h.update(p.read_bytes())
+    for name in GT_SOURCES:
+        h.update((SHADER_DIR / name).read_bytes())
     return h.hexdigest()[:12]
 
 
