@@ -16,20 +16,9 @@ inline float4 texel_half4(__global const half* buf, int width, int height, int x
     return vload_half4(y * width + x, buf);
 }
 
-// Standard bilinear interpolation at texel-space position u (what eq. 18 calls b(.)).
-inline float4 bilinear_half4(__global const half* buf, int width, int height, float2 u) {
-    float qx = fm_floor(u.x), qy = fm_floor(u.y);
-    float fx = u.x - qx, fy = u.y - qy;
-    int x = (int)qx, y = (int)qy;
-    float4 a = texel_half4(buf, width, height, x, y);
-    float4 b = texel_half4(buf, width, height, x + 1, y);
-    float4 c = texel_half4(buf, width, height, x, y + 1);
-    float4 d = texel_half4(buf, width, height, x + 1, y + 1);
-    return (a + (b - a) * fx) + ((c + (d - c) * fx) - (a + (b - a) * fx)) * fy;
-}
-
-// Bilinear fetch that also returns the four texels' smallest depth: 0 marks a texel never
-// written or background, which never reprojects.
+// Standard bilinear interpolation at texel-space position u (what eq. 18 calls b(.)), which also
+// returns the four texels' smallest depth: 0 marks a texel never written or background, which
+// never reprojects.
 inline float4 bilinear_half4_min_depth(__global const half* buf, int width, int height, float2 u,
                                        float* min_depth) {
     float qx = fm_floor(u.x), qy = fm_floor(u.y);
