@@ -17,8 +17,8 @@ inline float4 texel_half4(__global const half* buf, int width, int height, int x
 }
 
 // Standard bilinear interpolation at texel-space position u (what eq. 18 calls b(.)), which also
-// returns the four texels' smallest depth: 0 marks a texel never written or background, which
-// never reprojects.
+// returns the smallest depth of the texels it weights: 0 marks a texel never written or
+// background, which never reprojects.
 inline float4 bilinear_half4_min_depth(__global const half* buf, int width, int height, float2 u,
                                        float* min_depth) {
     float qx = fm_floor(u.x), qy = fm_floor(u.y);
@@ -28,7 +28,13 @@ inline float4 bilinear_half4_min_depth(__global const half* buf, int width, int 
     float4 b = texel_half4(buf, width, height, x + 1, y);
     float4 c = texel_half4(buf, width, height, x, y + 1);
     float4 d = texel_half4(buf, width, height, x + 1, y + 1);
-    *min_depth = fm_min(fm_min(a.w, b.w), fm_min(c.w, d.w));
+    // Only texels with weight count: a zero-weight background texel must not fail a fetch that
+    // does not use it (with r = 1/2 the tent's o_k is 0 or 1, leaving one row or column at 0).
+    float md = a.w;  // (1 - fx)(1 - fy) > 0 always
+    if (fx > 0.0f) md = fm_min(md, b.w);
+    if (fy > 0.0f) md = fm_min(md, c.w);
+    if (fx > 0.0f && fy > 0.0f) md = fm_min(md, d.w);
+    *min_depth = md;
     float4 top = a + (b - a) * fx, bottom = c + (d - c) * fx;
     return top + (bottom - top) * fy;
 }

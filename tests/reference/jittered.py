@@ -49,7 +49,7 @@ def texels(hist: np.ndarray, width: int, height: int, x: np.ndarray, y: np.ndarr
 
 
 def bilinear(hist: np.ndarray, width: int, height: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(bilinear RGBA (N, 4), min depth of the 4 texels (N,)) at texel-space positions u (N, 2)."""
+    """(bilinear RGBA (N, 4), min depth of the weighted texels (N,)) at texel-space positions u (N, 2)."""
     q = np.floor(u)
     f = u - q
     x, y = q[:, 0].astype(np.int64), q[:, 1].astype(np.int64)
@@ -59,7 +59,12 @@ def bilinear(hist: np.ndarray, width: int, height: int, u: np.ndarray) -> tuple[
     top = a + (b - a) * fx
     bottom = c + (d - c) * fx
     value = top + (bottom - top) * fy
-    min_depth = np.minimum(np.minimum(a[:, 3], b[:, 3]), np.minimum(c[:, 3], d[:, 3]))
+    # Only texels with nonzero bilinear weight count (a always has weight: f < 1).
+    fx1, fy1 = f[:, 0] > 0, f[:, 1] > 0
+    min_depth = a[:, 3].copy()
+    min_depth = np.where(fx1, np.minimum(min_depth, b[:, 3]), min_depth)
+    min_depth = np.where(fy1, np.minimum(min_depth, c[:, 3]), min_depth)
+    min_depth = np.where(fx1 & fy1, np.minimum(min_depth, d[:, 3]), min_depth)
     return value, min_depth
 
 

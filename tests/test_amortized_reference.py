@@ -1,0 +1,394 @@
+"""Amortized supersampling (SPEC §6.4): the kernels gather, residual and update against the NumPy
+reference of the whole frame (tests/reference/amortized.py), over several frames of moving scenes,
+and the bilinear form of the tent reconstruction (eq. 18, 19) against the 16-tap sum (eq. 16, 17).
+
+Every frame, the method's own inputs are captured (the surfaces at the pixel and quadrant centers,
+the shaded sample, the adaptive samples) with its state before the frame (buffers, N, ring, τ_k);
+the reference runs the frame from exactly those, and the two must agree:
+
+  fail mask, eval map, N   exactly, except at the pixels the reference marks as near-ties (a
+                           floor, border, tent-clamp or depth decision within 2e-4 px / 1e-4
+                           relative of its threshold, a rounding within 1e-3 of half-way): float32
+                           against float64 may go either way there. They are few (bounded below
+                           per output, test_unsure_pixels_are_few);
+  α                        1e-5 (float32 arithmetic, table lookup)
+  colour                   1e-4 absolute
+  the written buffer       float16 storage: 1e-3 relative (one half-float step, 2^-10) + 1e-4,
+                           its depth exactly, the three other buffers bit for bit
+  b~, f~                   1e-4 (tent weights carry float32 position error ~1e-5 px)
+  ring, ε^ (DYNAMIC)       the new byte exactly, ε^ to 1e-6 plus the reference's bound for bytes
+                           on a near-tie, the old bytes bit for bit. α_τε magnifies a one-step
+                           byte difference (up to ~1e-2 in α), so α, colour, N and the buffer are
+                           compared with a reference update pass fed the kernel's ε^, once that
+                           ε^ has been checked.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+
+import numpy as np
+import pyopencl as cl
+import pytest
+from conftest import SESSIONS, camera_table
+from reference import amortized as ref
+
+from gpu.context import SHADER_DIR
+from workbench.alpha_table import update_index
+from workbench.methods.amortized import K, AmortizedSupersampling
+from workbench.render import Renderer
+from workbench.scene import FRAME_LAYOUT, Scene
+
+W, H = 40, 30
+SEED = 5
+SCENES = SESSIONS / "scenes"
+
+# Near-ties allowed, as a fraction of pixel-frames once every buffer has been written (t >= K).
+# Measured on these scenarios (mean over those frames, worst scenario): fail mask 0.8%, α and
+# colour 0.9%, N 0.8%, ring byte 0.4%; the bounds leave about 2x room. Almost all are step-3
+# tests on a tent-clamp or floor boundary at the moving box and ball silhouettes.
+UNSURE_MAX = {"fail": 0.02, "alpha": 0.02, "color": 0.02, "N": 0.02, "ring": 0.01}
+
+
+# {{{ capturing the method's inputs
+
+
+class Recording(AmortizedSupersampling):
+    """AmortizedSupersampling that keeps the host copies of what it hands to the kernels."""
+
+    def _render(self, t: int):
+        r = self.r
+        casts, shades = [], []
+        cast, shade = r.cast, r.shade
+
+        def rec_cast(tt, px):
+            surf = cast(tt, px)
+            casts.append(surf)
+            return surf
+
+        def rec_shade(tt, surf, out=None):
+            res = shade(tt, surf, out)
+            shades.append(res)
+            return res
+
+        r.cast, r.shade = rec_cast, rec_shade  # instance attributes: Renderer.sample uses them too
+        try:
+            out = super()._render(t)
+        finally:
+            del r.cast, r.shade
+        # Calls in order: cast(centers), cast(x_q), sample(x_q + g) = cast + shade, [sample(extra)].
+        self.captured = dict(p_center=casts[0].p_obj.get(), n_center=casts[0].n_obj.get(),
+                             p_quad=casts[1].p_obj.get(), n_quad=casts[1].n_obj.get(), sample=shades[0].get())
+        return out
+
+    def _adaptive_samples(self, t, centers):
+        extra, base = super()._adaptive_samples(t, centers)
+        self.captured_extra = extra.get()
+        return extra, base
+
+
+def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
+    """Render frames 0..frames-1 and run the reference on each from the same inputs and state."""
+    r = Renderer(scene, W, H)
+    m = Recording(r, seed=SEED, **params)
+    n = W * H
+    out = []
+    for t in range(frames):
+        have = m.last_t is not None
+        tau = list(m.tau)
+        state = ref.State(buffers=m.buffers.get().reshape(K, n, 4).copy(),
+                          n_prev=m.n_buf[0].get().copy() if have else np.zeros(n, np.uint8),
+                          has_buffer=sum(1 << k for k in range(K) if tau[k] is not None),
+                          ring=m.ring.get().copy() if m.dynamic else None)
+        frame_prev = scene.frame_record(m.last_t if have else t, W, H)
+        fo = m.render(t)
+        cap = m.captured
+        fail = fo.maps["fail"].reshape(-1).astype(np.uint8)
+        inp = ref.Inputs(cap["p_center"], cap["n_center"], cap["p_quad"], cap["n_quad"], cap["sample"],
+                         scene.frame_record(t, W, H), frame_prev,
+                         [scene.frame_record(tk if tk is not None else t, W, H) for tk in tau],
+                         ref.unpack_extra(m.captured_extra, fail))
+        prm = ref.Params(i=update_index(t, m.params["order"]), ring_slot=t % K, table=m._table,  # the table it used
+                         tau_b=m.params["tau_b"], tau_e=m.params["tau_e"], depth_tol=m.params["depth_tol"],
+                         dynamic=m.dynamic, adaptive=m.params["adaptive"] == "on")
+        t0 = time.perf_counter()
+        res = ref.amortized_frame(inp, state, prm, W, H)
+        # The update pass from the kernel's ε^ (checked against res.eps_hat in test_residual).
+        upd = ref.amortized_frame(inp, state, prm, W, H, eps_for_alpha=fo.maps["residual"].reshape(-1)) \
+            if m.dynamic else res
+        got = dict(color=fo.color.reshape(-1, 3).astype(np.float64), fail=fail,
+                   evals=fo.evals.reshape(-1), n_next=fo.maps["N"].reshape(-1),
+                   alpha=fo.maps["alpha"].reshape(-1).astype(np.float64),
+                   buffers=m.buffers.get().reshape(K, n, 4).copy(), n_buf=m.n_buf[0].get().copy(),
+                   b_tilde=m.b_tilde.get().astype(np.float64), f_tilde=m.f_tilde.get().astype(np.float64),
+                   eps_hat=fo.maps["residual"].reshape(-1).astype(np.float64) if m.dynamic else None,
+                   ring=m.ring.get().copy() if m.dynamic else None)
+        out.append(dict(t=t, prm=prm, inp=inp, state=state, tau=tau, ref=res, upd=upd, got=got, obj=cap["p_center"][:, 3],
+                        ref_s=time.perf_counter() - t0, dynamic=m.dynamic))
+    return out
+
+
+def _with(scene: Scene, **changes) -> Scene:
+    """The scene rebuilt from its data with motions={object index: motion} and/or camera=... replaced."""
+    data = copy.deepcopy(scene.raw)
+    for o, motion in changes.get("motions", {}).items():
+        data["objects"][o]["motion"] = motion
+    if "camera" in changes:
+        data["camera"] = changes["camera"]
+    return Scene.from_dict(data, file="<test>")
+
+
+def scenario(name: str):
+    if name == "pan-irregular":  # camera pan over the brick wall: the edge entering the view fails
+        cam = {"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40,
+               "motion": {"type": "pan", "velocity": [0.06, 0.025, 0]}}
+        return Scene.load(SCENES / "brick.toml").with_camera(camera_table(cam)), 12, {"tau_b": 0.1}
+    if name == "disocclusion-round-robin":  # a box sliding across the wall, static camera, no residual
+        return Scene.load(SCENES / "disocclusion.toml"), 10, {"order": "round_robin", "residual": "off"}
+    if name == "disocclusion-pan-dynamic":  # a faster box and a panning camera; residual on, no adaptive
+        sc = _with(Scene.load(SCENES / "disocclusion.toml"),
+                   motions={1: {"type": "translate", "velocity": [0.15, 0.03, 0]}},
+                   camera={"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40,
+                           "motion": {"type": "pan", "velocity": [-0.04, 0.02, 0]}})
+        return sc, 9, {"adaptive": "off", "tau_b": 0.5, "depth_tol": 0.02, "tau_e": 0.01}
+    if name == "moving-light-dynamic":  # a light orbiting a specular ball, slow pan: the residual path (§6)
+        sc = Scene.load(SCENES / "moving_light.toml")
+        cam = dict(sc.raw["camera"], motion={"type": "pan", "velocity": [0.02, -0.01, 0]})
+        return sc.with_camera(camera_table(cam)), 10, {"tau_e": 0.01, "depth_tol": 0.1}
+    raise KeyError(name)
+
+
+SCENARIOS = ["pan-irregular", "disocclusion-round-robin", "disocclusion-pan-dynamic", "moving-light-dynamic"]
+_RUNS: dict[str, list[dict]] = {}
+
+
+@pytest.fixture(params=SCENARIOS)
+def frames(request, gpu):
+    name = request.param
+    if name not in _RUNS:
+        sc, n_frames, params = scenario(name)
+        _RUNS[name] = run_frames(sc, n_frames, **params)
+    return _RUNS[name]
+
+
+def where(mask: np.ndarray) -> str:
+    idx = np.flatnonzero(mask)[:8]
+    return ", ".join(f"(x={p % W}, y={p // W})" for p in idx)
+
+
+# }}}
+
+
+# {{{ kernel against the reference, frame by frame
+
+
+def test_scenario_exercises_the_method(frames):
+    """The scenario writes and re-reads every buffer and produces history (α < 1), failures,
+    adaptive samples where asked for, and motion (not every texel reprojects to itself)."""
+    last = frames[-1]
+    assert all(tk is not None for tk in last["tau"]), "every buffer was written before the last frame"
+    assert len({f["prm"].i for f in frames}) == K
+    reread = [f for f in frames if f["t"] >= K and f["t"] - min(f["tau"]) >= K]
+    assert reread, "some frame reads a buffer written K or more frames earlier"
+    later = [f for f in frames if f["t"] >= K]
+    assert all((f["got"]["alpha"] < 1).mean() > 0.1 for f in later[1:]), "history accumulates"
+    assert max(f["got"]["n_next"].max() for f in frames) >= len(later), "N grows with the frames seen"
+    assert all(0 < (f["got"]["fail"] != 0).mean() < 0.5 for f in later), "some, not most, pixels fail"
+    adaptive = frames[0]["prm"].adaptive
+    assert any((f["got"]["evals"] > 1).any() for f in later) == adaptive
+    assert all((f["got"]["evals"] == 1).all() for f in frames) != adaptive
+    assert max(np.abs(f["ref"].velocity).max() for f in later) > 0.05, "something moves"
+
+
+def test_unsure_pixels_are_few(frames):
+    """The near-ties the comparisons skip stay a small fraction of the pixel-frames once every buffer is written."""
+    later = [f for f in frames if f["t"] >= K]
+    for what, cap in UNSURE_MAX.items():
+        if what == "ring" and not frames[0]["dynamic"]:
+            continue
+        frac = np.mean([f["upd"].unsure(what).mean() for f in later])
+        assert frac <= cap, f"{what}: {frac:.4f} of pixel-frames are near-ties"
+
+
+@pytest.mark.parametrize("what", ["fail", "evals"])
+def test_fail_mask_and_eval_map(frames, what):
+    """Fail mask (bit k: buffer k fails step 3) and eval map (1 + adaptive samples) are exact off near-ties."""
+    for f in frames:
+        got, want = f["got"][what], getattr(f["ref"], what)
+        bad = (got != want) & ~f["ref"].unsure(what)
+        assert not bad.any(), f"frame {f['t']}: {what} differs at {bad.sum()} pixels: {where(bad)}"
+
+
+def test_n(frames):
+    """N_t (eq. 8 with the rate a, uint8) is exact off near-ties."""
+    for f in frames:
+        res, got = f["upd"], f["got"]["n_next"]
+        np.testing.assert_array_equal(f["got"]["n_buf"], got, err_msg="maps['N'] is the N buffer")
+        bad = (got != res.n_next) & ~res.unsure("N")
+        assert not bad.any(), f"frame {f['t']}: N differs at {where(bad)}: {got[bad][:8]} vs {res.n_next[bad][:8]}"
+
+
+def test_alpha(frames):
+    """α = min(1, K max(1/(N+1), α_τb(v), α_τε)) (eq. 21, 26, 27) to 1e-5 off near-ties."""
+    for f in frames:
+        ok = ~f["upd"].unsure("alpha")
+        np.testing.assert_allclose(f["got"]["alpha"][ok], f["upd"].alpha[ok], rtol=0, atol=1e-5,
+                                   err_msg=f"frame {f['t']}")
+
+
+def test_colour(frames):
+    """The output f_t (eq. 20, adaptive samples as in update.cl) to 1e-4 off near-ties."""
+    for f in frames:
+        ok = ~f["upd"].unsure("color")
+        np.testing.assert_allclose(f["got"]["color"][ok], f["upd"].color[ok], rtol=0, atol=1e-4,
+                                   err_msg=f"frame {f['t']}")
+
+
+def test_buffers(frames):
+    """b_i(t) (eq. 12) within one half-float step off near-ties, its depth exactly; the other buffers untouched."""
+    for f in frames:
+        i, got, want = f["prm"].i, f["got"]["buffers"], f["upd"].buffers
+        for k in range(K):
+            if k != i:
+                assert np.array_equal(got[k].view(np.uint16), f["state"].buffers[k].view(np.uint16)), \
+                    f"frame {f['t']}: buffer {k} changed, but only b_{i} is written"
+        np.testing.assert_array_equal(got[i][:, 3], want[i][:, 3], err_msg=f"frame {f['t']}: depth of b_{i}")
+        ok = ~f["upd"].unsure("buffer")
+        np.testing.assert_allclose(got[i][ok, :3].astype(np.float64), want[i][ok, :3].astype(np.float64),
+                                   rtol=1e-3, atol=1e-4, err_msg=f"frame {f['t']}: b_{i}")
+
+
+def test_gather_intermediates(frames):
+    """b~(x_q) and its weight (step 2, eq. 16) and f~'s numerator and weight (step 3) to 1e-4 off near-ties."""
+    for f in frames:
+        res = f["ref"]
+        ok = ~(res.parts["history"] | res.parts["fail"])
+        np.testing.assert_allclose(f["got"]["b_tilde"][ok], res.b_tilde[ok], rtol=0, atol=1e-4,
+                                   err_msg=f"frame {f['t']}: b~")
+        ok = ~res.parts["fail"]
+        np.testing.assert_allclose(f["got"]["f_tilde"][ok], res.f_tilde[ok], rtol=0, atol=1e-4,
+                                   err_msg=f"frame {f['t']}: f~")
+
+
+def test_residual(frames):
+    """DYNAMIC: the new ring byte (eq. 23) exactly off near-ties, the old ones untouched, ε^ (eq. 24, 25) to 1e-6
+    plus the reference's bound for near-tie bytes."""
+    if not frames[0]["dynamic"]:
+        pytest.skip("static shading: no residual buffers")
+    for f in frames:
+        res, got, slot = f["ref"], f["got"], f["prm"].ring_slot
+        keep = [j for j in range(K) if j != slot]
+        np.testing.assert_array_equal(got["ring"][:, keep], f["state"].ring[:, keep], err_msg=f"frame {f['t']}")
+        bad = (got["ring"][:, slot] != res.ring[:, slot]) & ~res.unsure("ring")
+        assert not bad.any(), f"frame {f['t']}: e_0 differs at {where(bad)}"
+        err = np.abs(got["eps_hat"] - res.eps_hat)
+        assert (err <= 1e-6 + res.eps_bound).all(), f"frame {f['t']}: ε^ off by {err.max()}"
+    later = [f for f in frames if f["t"] >= K]
+    assert any((np.abs(f["ref"].eps_hat) > f["prm"].tau_e).any() for f in later), "the residual bound α_τε is used"
+    assert any((f["got"]["ring"] != 0).mean() > 0.5 for f in later), "residuals are recorded"
+
+
+# }}}
+
+
+# {{{ eq. 18, 19: one bilinear fetch per buffer is the 16-tap sum
+
+
+def _random_taps(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u (n, 2) in [0, 1)², r (n,), 2×2 texels (n, 4, 4) as float16) with exact ties mixed in."""
+    rng = np.random.default_rng(seed)
+    u = rng.random((n, 2))
+    r = np.exp(rng.uniform(np.log(1e-3), np.log(4.0), n))
+    m = n // 8
+    u[:m, 0] = r[:m] = rng.choice([0.25, 0.5, 0.75], m)  # f = r: a tent clamps exactly (o = 1)
+    u[m : 2 * m] = 0.0  # on a texel
+    u[2 * m : 3 * m] = 0.5  # half-way: w = 0 where r = 1/2
+    r[2 * m : 3 * m : 2] = 0.5
+    texel = rng.random((n, 4, 4)).astype(np.float16)
+    return u.astype(np.float32), r.astype(np.float32), texel
+
+
+def _tent_sum(u: np.ndarray, r: np.ndarray, texel: np.ndarray) -> np.ndarray:
+    """eq. 16/17 with the reference: Σ_Δ w_Δ b[Δ] (q = 0 since u is in [0, 1)²)."""
+    q, w = ref.tent_taps(u.astype(np.float64), r.astype(np.float64))
+    assert (q == 0).all()
+    return np.einsum("nd,ndc->nc", w, texel.astype(np.float64))
+
+
+def test_bilinear_form_is_the_tent_sum_reference():
+    """For random p_k, r_k and 2×2 texels, Σ_Δ w_Δ b[⌊p_k⌋ + Δ] = w_k b(⌊p_k⌋ + o_k) to 1e-6 with o_k per SPEC §11;
+    the paper's uncorrected eq. 19 (components swapped) does not give it."""
+    u, r, texel = _random_taps(20000, seed=1)
+    block = texel.astype(np.float64)
+    taps = _tent_sum(u, r, texel)
+    _, w = ref.tent_taps(u.astype(np.float64), r.astype(np.float64))
+    o, wk = ref.fetch_offset(w)
+    np.testing.assert_allclose(wk[:, None] * ref.bilinear_block(block, o), taps, rtol=0, atol=1e-6)
+    assert ((o == 1).any(axis=1)).sum() > 1000 and (wk == 0).sum() > 100, "the exact ties were drawn"
+    swapped = wk[:, None] * ref.bilinear_block(block, o[:, ::-1])
+    assert np.abs(swapped - taps).max() > 0.1
+
+
+PROBE = """
+#include "amortized/gather.cl"
+// One reprojection per work-item through gather.cl's reconstruct4: screen position s (camera-space
+// point (s, 1) under unit intrinsics), radius r, buffer k alone (has_buffer = 1 << k), 4×4 texels.
+__kernel void probe(__global const float2* r_s, __global const float* r_r, __global const int* r_k,
+                    __global const float4* r_intr, __global const half* r_planes,
+                    __global float4* rw_acc, __global uint* rw_ok) {
+    int j = get_global_id(0);
+    Lanes3 pc;
+    pc.x = (float4)(r_s[j].x);
+    pc.y = (float4)(r_s[j].y);
+    pc.z = (float4)(1.0f);
+    float4 acc = (float4)(0.0f);
+    rw_ok[j] = reconstruct4(pc, r_intr, (float4)(r_r[j]), 4, 4, r_planes + (size_t)j * 4 * 16 * 4, 16,
+                            1 << r_k[j], 0.5f, &acc);
+    rw_acc[j] = acc;
+}
+"""
+
+
+def test_bilinear_form_is_the_tent_sum_kernel(gpu):
+    """gather.cl's reconstruct4 (tent weights, separable eq. 19, one bilinear fetch per buffer) gives
+    w_k b(⌊p_k⌋ + o_k) equal to the reference's 16-tap sum and w_k to 1e-6 (float32), for each buffer's φ_k,
+    o_k = 1 and w_k = 0 included; a zero-weight tent fails, every other one passes (depths all 1)."""
+    defines = dict(FRAME_LAYOUT)
+    defines["FRAME_STRIDE"] = defines["FR_OBJ"] + defines["FR_OBJ_STRIDE"]
+    opts = [f"-I{SHADER_DIR}"] + [f"-D{k}={v}" for k, v in defines.items()]
+    prg = cl.Program(gpu.ctx, PROBE).build(options=opts)
+    u, r, texel = _random_taps(20000, seed=2)
+    n = len(u)
+    k = np.arange(n, dtype=np.int32) % K
+    s = (u.astype(np.float64) + 1.0 + ref.PHI[k] + 0.5).astype(np.float32)  # ⌊u_k⌋ = 1 in texel space
+    u_k = s.astype(np.float64) - ref.PHI[k] - 0.5 - 1.0  # the u the kernel sees, back in [0, 1)²
+    planes = np.zeros((n, K, 4, 4, 4), np.float16)  # (trial, buffer, y, x, rgba)
+    planes[..., 3] = 1.0
+    blocks = texel.reshape(n, 2, 2, 4)  # Δ order (0,0), (1,0), (0,1), (1,1) is row-major (y, x)
+    planes[np.arange(n), k, 1:3, 1:3] = blocks
+    planes[np.arange(n), k, 1:3, 1:3, 3] = 1.0
+    intr = np.array([[1] * 4, [1] * 4, [0] * 4, [0] * 4], np.float32)
+    d_acc, d_ok = gpu.empty((n, 4), np.float32), gpu.empty((n,), np.uint32)
+    cl.Kernel(prg, "probe")(gpu.queue, (n,), None, gpu.to_device(s).data, gpu.to_device(r).data,
+                            gpu.to_device(k).data, gpu.to_device(intr).data, gpu.to_device(planes.reshape(-1)).data,
+                            d_acc.data, d_ok.data)
+    acc, ok = d_acc.get().astype(np.float64), d_ok.get()
+    tex = texel.astype(np.float64)
+    tex[..., 3] = 1.0
+    want = _tent_sum(u_k.astype(np.float32), r, tex.astype(np.float16))
+    _, w = ref.tent_taps(u_k, r.astype(np.float64))
+    # A random tent within float32 rounding of its clamp may round either side: skip those few
+    # (the drawn exact ties, f = r in binary fractions, are computed exactly and stay in).
+    f = u_k - np.floor(u_k)
+    gap = np.minimum(np.abs(f - r[:, None]), np.abs(1 - f - r[:, None])).min(axis=1)
+    edge = (gap > 0) & (gap < 1e-5)
+    assert edge.mean() < 0.01
+    np.testing.assert_allclose(acc[~edge], want[~edge], rtol=0, atol=1e-6)
+    passed = ok == (1 << k).astype(np.uint32)
+    assert set(np.unique(ok).tolist()) <= {0, 1, 2, 4, 8}
+    np.testing.assert_array_equal(passed[~edge], (w.sum(axis=1) > 0)[~edge])
+    assert (~passed[~edge]).sum() > 100 and ((acc[:, 3] > 0) & (np.abs(acc[:, 3] - 1) > 1e-3)).sum() > 1000
+
+
+# }}}
