@@ -246,17 +246,28 @@ def test_colour(frames):
 
 
 def test_buffers(frames):
-    """b_i(t) (eq. 12) within one half-float step off near-ties, its depth exactly; the other buffers untouched."""
+    """b_i(t) (eq. 12) within one half-float step off near-ties, its depth exactly; the other written buffers
+    untouched, and a buffer never written before filled from its adaptive samples exactly as the reference does."""
+    initialised = 0
     for f in frames:
         i, got, want = f["prm"].i, f["got"]["buffers"], f["upd"].buffers
         for k in range(K):
-            if k != i:
+            if k == i:
+                continue
+            if f["state"].has_buffer & (1 << k) or not f["prm"].adaptive:
                 assert np.array_equal(got[k].view(np.uint16), f["state"].buffers[k].view(np.uint16)), \
                     f"frame {f['t']}: buffer {k} changed, but only b_{i} is written"
+            else:
+                ok = ~f["upd"].unsure("fail")
+                assert np.array_equal(got[k][ok].view(np.uint16), want[k][ok].view(np.uint16)), \
+                    f"frame {f['t']}: unwritten buffer {k} not filled from its adaptive samples"
+                initialised += int(np.any(got[k][:, 3] > 0))
         np.testing.assert_array_equal(got[i][:, 3], want[i][:, 3], err_msg=f"frame {f['t']}: depth of b_{i}")
         ok = ~f["upd"].unsure("buffer")
         np.testing.assert_allclose(got[i][ok, :3].astype(np.float64), want[i][ok, :3].astype(np.float64),
                                    rtol=1e-3, atol=1e-4, err_msg=f"frame {f['t']}: b_{i}")
+    if frames[0]["prm"].adaptive:
+        assert initialised == K - 1, f"{initialised} buffers filled at start-up, expected {K - 1}"
 
 
 def test_gather_intermediates(frames):

@@ -133,9 +133,10 @@ def test_static_N_grows_by_one_up_to_cap(static_runs):
     """Static view: once all buffers exist N grows by exactly one per frame to 255, then stays; α bottoms at K/256."""
     mp = static_runs["maps"]
     n, alpha, fail, ev = mp["N"], mp["alpha"], mp["fail"].astype(np.int64), mp["eval"]
-    seq = [at.update_index(t, "irregular") for t in range(CAP_FRAMES)]
     for t in range(CAP_FRAMES):
-        unwritten = sum(1 << k for k in range(K) if k not in seq[:t])
+        # Frame 0 has no buffer yet: all four fail, and their adaptive samples fill the three that
+        # i(0) does not (update.cl), so from frame 1 on nothing fails.
+        unwritten = 0xF if t == 0 else 0
         # Only buffers never written yet fail (the wall is never hidden, never leaves the view) ...
         assert np.all(fail[t] == unwritten), (t, np.unique(fail[t]))
         # ... and each failure costs exactly one more shader evaluation (§5.3).

@@ -26,11 +26,13 @@ def _apply_overrides(s, args: argparse.Namespace) -> None:
     if args.size:
         s.size = _size(args.size)
         check_size(*s.size, field="--size")
-    for opt, attr in (("frames", "frames"), ("quality_every", "quality_every"), ("gt_samples", "gt_samples")):
+    for opt, attr in (("frames", "frames"), ("quality_every", "quality_every"), ("gt_samples", "gt_samples"),
+                      ("quality_start", "quality_start")):
         v = getattr(args, opt, None)
         if v is not None:
-            if v < 1:
-                raise WorkbenchError("must be at least 1", field="--" + opt.replace("_", "-"))
+            lo = 0 if opt == "quality_start" else 1
+            if v < lo:
+                raise WorkbenchError(f"must be at least {lo}", field="--" + opt.replace("_", "-"))
             setattr(s, attr, v)
     if args.methods:
         s.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -97,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--size", help="WxH, e.g. 512x384")
     r.add_argument("--methods", help="comma-separated keys, e.g. noaa,jittered,ss4")
     r.add_argument("--quality-every", type=int, help="measure PSNR/SSIM on every k-th frame (the same for all)")
+    r.add_argument("--quality-start", type=int, help="first frame measured (default: the first frame)")
     r.add_argument("--gt-samples", type=int, help="ground-truth samples per pixel (default 256)")
     r.add_argument("--out", default="out", help="output folder (default ./out)")
     r.add_argument("--sweep-jittered", action="store_true",
@@ -111,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--size")
     b.add_argument("--methods")
     b.add_argument("--quality-every", type=int)
+    b.add_argument("--quality-start", type=int)
     b.add_argument("--out", default="out/bench")
     b.add_argument("--quiet", action="store_true")
     b.set_defaults(func=cmd_bench)

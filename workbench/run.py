@@ -18,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from workbench import metrics
+from workbench.errors import WorkbenchError
 from workbench.groundtruth import GroundTruth
 from workbench.methods import FrameOutput, Method, make_method
 from workbench.render import Renderer
@@ -61,6 +62,7 @@ class RunResult:
             "scene": s.scene.name,
             "quality_frames": self.quality_frames,
             "quality_every": s.quality_every,
+            "quality_start": s.quality_start if s.quality_start is not None else s.start,
             "gt_samples": s.gt_samples,
             "gt_ms_per_frame": self.gt_ms,
             "methods": {},
@@ -102,7 +104,13 @@ def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def quality_frames(session: Session) -> list[int]:
-    return [t for t in session.frame_range if (t - session.start) % session.quality_every == 0]
+    """Frames measured against ground truth: every quality_every-th from quality_start (or the first frame)."""
+    first = session.start if session.quality_start is None else session.quality_start
+    out = [t for t in session.frame_range if t >= first and (t - first) % session.quality_every == 0]
+    if not out:
+        raise WorkbenchError(f"no frame of {session.start}..{session.start + session.frames - 1} is measured "
+                             f"(quality_start {first})", file=session.source, field="quality_start")
+    return out
 
 
 JITTERED_SWEEP = (0.05, 0.1, 0.15, 0.2, 0.3, 0.5)

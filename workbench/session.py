@@ -7,7 +7,8 @@
     frames = 60                      # frames 0..59 (or start = 10 to begin later)
     methods = ["noaa", "jittered", "ss2", "ss3", "ss4"]
     seed = 0
-    quality_every = 4                # PSNR/SSIM on frames t % quality_every == 0 (the same for every method)
+    quality_every = 4                # PSNR/SSIM every 4th frame (the same frames for every method)
+    quality_start = 0                # first measured frame (default: start); later skips start-up
     gt_samples = 256
 
     [camera]                          # optional: replaces the scene's camera path
@@ -43,6 +44,7 @@ class Session:
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
     seed: int = 0
     quality_every: int = 1
+    quality_start: int | None = None  # None: the first frame
     gt_samples: int = 256
     source: Any = None
 
@@ -71,7 +73,7 @@ def load(path: str | Path) -> Session:
     root.reject_unknown({"session", "camera", "params"})
     s = root.table("session")
     s.reject_unknown({"version", "scene", "size", "frames", "start", "methods", "seed", "quality_every",
-                      "gt_samples", "name", "description"})
+                      "quality_start", "gt_samples", "name", "description"})
     version = s.int("version")
     if version != SESSION_VERSION:
         raise WorkbenchError(f"unsupported session version {version} (this workbench reads {SESSION_VERSION})",
@@ -109,6 +111,7 @@ def load(path: str | Path) -> Session:
         params=params,
         seed=s.int("seed", default=0, lo=0),
         quality_every=s.int("quality_every", default=1, lo=1),
+        quality_start=s.int("quality_start", default=None, lo=0) if s.has("quality_start") else None,
         gt_samples=s.int("gt_samples", default=256, lo=1, hi=65536),
         source=p,
     )

@@ -7,7 +7,9 @@
 //        pixel, in bit order of its fail mask; -1 if none),
 //        r_alpha_slice (float n_v×n_v: alpha_tau_b(v_x, v_y) at this run's tau_b, from the
 //        64^3 table of workbench.alpha_table), r_eps_hat (float, DYNAMIC only)
-// writes rw_buffers plane i(t) in place (half4: eq. 12 result, a = depth_view at frame t),
+// writes rw_buffers plane i(t) in place (half4: eq. 12 result, a = depth_view at frame t), and
+//        the planes of buffers never written before (has_buffer bit clear) from their adaptive
+//        samples, so that start-up costs one frame of extra evaluations, not four,
 //        rw_n_next (uchar N_t, eq. 8), rw_color (float4 f_t, eq. 20),
 //        rw_alpha (float alpha_t = min(1, K max(...)), rw_evals (uchar: 1 + extra evaluations)
 // In-place writing of b_i(t) is safe: every read of the buffers happened in pass "gather".
@@ -32,7 +34,7 @@ __kernel void update(__global const float4* r_sample, __global const float4* r_n
                      __global const float4* r_extra, __global const int* r_extra_base,
                      __global const float* r_alpha_slice, int n_v,
                      __global const float* r_eps_hat, float tau_e,
-                     int width, int height, int i_t,
+                     int width, int height, int i_t, int has_buffer,
                      __global half* rw_buffers, __global uchar* rw_n_next, __global float4* rw_color,
                      __global float* rw_alpha, __global uchar* rw_evals) {
     int x = get_global_id(0), y = get_global_id(1);
@@ -75,9 +77,15 @@ __kernel void update(__global const float4* r_sample, __global const float4* r_n
     float3 acc = ft.xyz;
     float wsum = ft.w;
     if (base >= 0) {
-        for (int j = 0; j < n_fail; ++j) {
-            acc += w_extra * r_extra[base + j].xyz;
+        int j = 0;
+        for (int k = 0; k < K; ++k) {
+            if (!(fail & (1 << k))) continue;
+            float4 e = r_extra[base + j++];
+            acc += w_extra * e.xyz;
             wsum += w_extra;
+            // A buffer never written before starts from its own adaptive sample (taken at its
+            // quadrant, p + phi_k + g): first sight, alpha = 1, for that buffer (§4.2.1).
+            if (!(has_buffer & (1 << k)) && k != i_t) vstore_half4(e, p, rw_buffers + (size_t)k * npx * 4);
         }
     }
     float3 f = s.xyz;

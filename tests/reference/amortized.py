@@ -520,6 +520,13 @@ def amortized_frame(inp: Inputs, state: State, prm: Params, width: int, height: 
     buffers[prm.i] = blend(np.asarray(inp.sample, np.float64), g["b_tilde"], alpha,
                            np.asarray(inp.n_quad, np.float64)[:, 3])  # eq. 12
     color, evals = output(inp.sample, g["f_tilde"], g["fail"], inp.extra, alpha, prm.adaptive)  # eq. 20
+    if prm.adaptive and inp.extra is not None:
+        # A buffer never written before starts from its own adaptive sample (rgb + its depth).
+        bits = ((g["fail"][:, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
+        for k in range(K):
+            if k != prm.i and not state.has_buffer & (1 << k):
+                take = bits[:, k]
+                buffers[k][take] = np.asarray(inp.extra[take, k], np.float64).astype(np.float16)
     n_next, n_raw = update_n(rate, g["n_fetch"])  # eq. 8
 
     # Near-ties, per output (see Result.unsure).

@@ -139,9 +139,12 @@ class AmortizedSupersampling(Method):
         k_update = g.kernel("amortized/update.cl", "update", defines)
         g.run("update", k_update, (w, h), sample, surf_q.n_obj, self.b_tilde, self.f_tilde, self.fail, self.aux,
               extra, extra_base, sl, np.int32(n_v), self.eps_hat, np.float32(self.params["tau_e"]), np.int32(w),
-              np.int32(h), np.int32(i), self.buffers, n_next, self.color, self.alpha, self.evals)
+              np.int32(h), np.int32(i), np.int32(has_buffer), self.buffers, n_next, self.color, self.alpha, self.evals)
         self.n_buf.reverse()
         self.tau[i] = t
+        if self.params["adaptive"] == "on":
+            # Buffers never written were filled from this frame's adaptive samples ("update").
+            self.tau = [t if tk is None else tk for tk in self.tau]
         self.last_t = t
 
         evals = self.evals.get().reshape(h, w).astype(np.float32)
