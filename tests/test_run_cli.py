@@ -146,3 +146,21 @@ def test_command_line(tmp_path):
     lines = proc.stdout.strip().splitlines()
     assert [ln.split()[0] for ln in lines[:2]] == ["noaa", "ss2"] and lines[-1].startswith("wrote ")
     assert sorted(p.name for p in out.iterdir()) == ["frames.csv", "psnr.png", "side_by_side.png", "summary.json"]
+
+
+def test_quality_frames_start_and_step():
+    """quality_start / quality_every pick the measured frames; a schedule that measures nothing is a clear error."""
+    from workbench.errors import WorkbenchError
+    from workbench.run import quality_frames
+    from workbench.session import load
+
+    s = load(BRICK_PAN)
+    s.start, s.frames, s.quality_every = 0, 60, 12
+    assert quality_frames(s) == [0, 12, 24, 36, 48]
+    s.quality_start = 12
+    assert quality_frames(s) == [12, 24, 36, 48]
+    s.quality_start = 5
+    assert quality_frames(s) == [5, 17, 29, 41, 53]
+    s.quality_start = 60
+    with pytest.raises(WorkbenchError, match="quality_start"):
+        quality_frames(s)
