@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import statistics
 import sys
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -146,8 +147,6 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
     gt_times = []
     bar = tqdm(qf, desc="ground truth", unit="frame", disable=not progress, file=sys.stderr)
     for t in bar:
-        import time
-
         was_cached = gt.cached(t)
         t0 = time.perf_counter()
         refs[t] = gt.render(t)

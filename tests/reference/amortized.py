@@ -453,7 +453,6 @@ def output(sample: np.ndarray, f_tilde: np.ndarray, fail: np.ndarray, extra: np.
     Each failed buffer's adaptive sample enters f~ with the mean weight of the buffers that
     passed (weight 1 if none passed), as update.cl does; then f = (α/K) s + (1 − α/K) f~, or
     f = s where f~ has no weight at all."""
-    n = len(fail)
     bits = ((fail[:, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
     n_fail = bits.sum(axis=1)
     n_ok = K - n_fail

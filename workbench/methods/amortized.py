@@ -104,7 +104,6 @@ class AmortizedSupersampling(Method):
     def _render(self, t: int):
         r, g = self.r, self.r.gpu
         h, w = r.height, r.width
-        n = h * w
         i = update_index(t, self.params["order"])
         centers = r.pixel_centers()
         surf_c = r.cast(t, centers)
