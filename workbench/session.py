@@ -21,9 +21,13 @@ A scene file given where a session is expected runs with the defaults below.
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import tomli_w
 
 from workbench.errors import WorkbenchError
 from workbench.methods import DEFAULT_METHODS, method_class
@@ -36,6 +40,8 @@ SESSION_VERSION = 1
 
 @dataclass
 class Session:
+    """Everything a run needs. `scene_path` and `camera` are what the file said (saved back as is)."""
+
     scene: Scene
     size: tuple[int, int] = (256, 192)
     start: int = 0
@@ -47,6 +53,41 @@ class Session:
     quality_start: int | None = None  # None: the first frame
     gt_samples: int = 256
     source: Any = None
+    scene_path: Path | None = None  # the scene file, if the session names one
+    camera: dict[str, Any] | None = None  # the [camera] override table, if any
+    name: str | None = None
+    description: str | None = None
+
+    def to_dict(self, base: Path) -> dict[str, Any]:
+        """The session as file data, with the scene path relative to `base` (the session's folder)."""
+        if self.scene_path is None:
+            raise WorkbenchError("a session made from a scene file alone has no scene path to save", field="scene")
+        scene = Path(os.path.relpath(self.scene_path.resolve(), base.resolve())).as_posix()
+        head: dict[str, Any] = {"version": SESSION_VERSION}
+        if self.name:
+            head["name"] = self.name
+        if self.description:
+            head["description"] = self.description
+        head.update({"scene": scene, "size": list(self.size), "frames": self.frames, "start": self.start,
+                     "methods": list(self.methods), "seed": self.seed, "quality_every": self.quality_every,
+                     "gt_samples": self.gt_samples})
+        if self.quality_start is not None:
+            head["quality_start"] = self.quality_start
+        out: dict[str, Any] = {"session": head}
+        if self.camera is not None:
+            out["camera"] = self.camera
+        if self.params:
+            out["params"] = {k: dict(v) for k, v in self.params.items()}
+        return out
+
+    def save(self, path: str | Path) -> None:
+        """Write the session (TOML, or JSON for a .json path) atomically: temp file, then rename."""
+        from workbench.report import write_atomic
+
+        p = Path(path)
+        data = self.to_dict(p.parent)
+        text = json.dumps(data, indent=2) + "\n" if p.suffix.lower() == ".json" else tomli_w.dumps(data)
+        write_atomic(p, text.encode())
 
     @property
     def frame_range(self) -> range:
@@ -114,4 +155,8 @@ def load(path: str | Path) -> Session:
         quality_start=s.int("quality_start", default=None, lo=0) if s.has("quality_start") else None,
         gt_samples=s.int("gt_samples", default=256, lo=1, hi=65536),
         source=p,
+        scene_path=scene_path,
+        camera=dict(cam.data) if cam is not None else None,
+        name=s.str("name", default=None) if s.has("name") else None,
+        description=s.str("description", default=None) if s.has("description") else None,
     )
