@@ -56,7 +56,32 @@ def cmd_run(args: argparse.Namespace) -> int:
             renderer = Renderer(s.scene, *s.size, GpuContext(args.device))
         except GpuError as exc:
             raise WorkbenchError(str(exc), field="--device") from None
-    result = run(s, progress=not args.quiet, renderer=renderer, sweep_jittered=args.sweep_jittered)
+    on_row, recorder, verify_colors, rec_in = None, None, {}, None
+    if args.verify:
+        from workbench.recording import Recording
+
+        rec_in = Recording(args.verify)
+        on_row = lambda m, t, o, row: verify_colors.setdefault(m, {}).__setitem__(t, o.color)  # noqa: E731
+    elif args.record:
+        from workbench.recording import Recorder
+        from workbench.run import quality_frames
+
+        rec_path = Path(args.record)
+        session_data = s.to_dict(rec_path.parent) if s.scene_path is not None else {}
+        device = renderer.gpu.device_name if renderer else __import__("gpu").default_context().device_name
+        recorder = Recorder(rec_path, session_data, s.size, s.frames, s.start, device, s.methods, quality_frames(s))
+        on_row = lambda m, t, o, row: recorder.add(m, t, o.color, o.maps, row)  # noqa: E731
+    result = run(s, progress=not args.quiet, renderer=renderer, sweep_jittered=args.sweep_jittered, on_row=on_row)
+    if rec_in is not None:
+        from workbench.recording import verify
+
+        bad = verify(rec_in, verify_colors, result.device)
+        for line in bad:
+            print(line)
+        print(f"verify {args.verify}: {'FAILED' if bad else 'OK'} ({sum(len(v) for v in verify_colors.values())} "
+              f"frames compared, {'same' if rec_in.attrs['device'] == result.device else 'other'} device)")
+        if bad:
+            return 1
     summary = report.write_all(result, out)
     if not args.quiet:
         for key, m in summary["methods"].items():
@@ -105,6 +130,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pick jittered's alpha by a PSNR sweep over the quality frames first (as the paper does)")
     r.add_argument("--device", help="OpenCL device: a substring of 'platform: device' (default PoCL, "
                    "or $WORKBENCH_CL_DEVICE)")
+    r.add_argument("--record", help="also write every frame's outputs and metrics to this zarr folder")
+    r.add_argument("--verify", help="re-render and compare with this recording (bit for bit on its device)")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
     b = sub.add_parser("bench", help="every method on the same frames of several sessions: cost and quality table")

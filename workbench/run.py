@@ -131,7 +131,10 @@ def sweep_jittered_alpha(session: Session, r: Renderer, refs: dict[int, np.ndarr
 
 
 def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, FrameOutput], None] | None = None,
-        renderer: Renderer | None = None, sweep_jittered: bool = False) -> RunResult:
+        renderer: Renderer | None = None, sweep_jittered: bool = False,
+        on_row: Callable[[str, int, FrameOutput, FrameRow], None] | None = None) -> RunResult:
+    """Render every method of the session; `on_frame` sees each output as it renders, `on_row`
+    (recording) each output with its metrics."""
     w, h = session.size
     r = renderer or Renderer(session.scene, w, h)
     qf = quality_frames(session)
@@ -177,6 +180,8 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
                 if prev is not None and prev[0] == t - 1 and (t - 1) in refs:
                     row.flicker = metrics.flicker(refs[t - 1], refs[t], prev[1], out.color)
             prev = (t, out.color)
+            if on_row is not None:
+                on_row(key, t, out, row)
             if t == showcase_t:
                 showcase[key] = out.color
                 maps[key] = out.maps

@@ -1,0 +1,105 @@
+"""Recordings: record -> read back the same images and metrics; --verify passes on a fresh recording and fails on a
+recording altered by one pixel; a recording killed mid-way keeps its written frames; bad recordings are clear errors."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import BRICK_PAN, REPO
+
+from workbench.cli import main
+from workbench.errors import WorkbenchError
+from workbench.recording import Recording
+
+ARGS = ["--size", "32x24", "--frames", "3", "--gt-samples", "8", "--methods", "noaa,amortized", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rec")
+    rc = main(["run", str(BRICK_PAN), *ARGS, "--out", str(d / "out"), "--record", str(d / "run.zarr")])
+    assert rc == 0
+    return d
+
+
+def test_record_reads_back_frames_and_metrics(recorded):
+    """Every frame of every method is in the recording, with the run's own per-frame metrics."""
+    import csv
+
+    rec = Recording(recorded / "run.zarr")
+    assert rec.complete and rec.stopped_at() == "complete"
+    rows = list(csv.DictReader((recorded / "out" / "frames.csv").open()))
+    for row in rows:
+        m, t = row["method"], int(row["frame"])
+        c = rec.color(m, t)
+        assert c.shape == (24, 32, 3) and np.isfinite(c).all()
+        got = rec.metrics(m, t)
+        assert got["evals_mean"] == pytest.approx(float(row["evals_per_pixel_mean"]), rel=1e-5)
+        if row["psnr"]:
+            assert got["psnr"] == pytest.approx(float(row["psnr"]), rel=1e-5)
+    maps = rec.maps("amortized", 2)
+    assert {"eval", "N", "alpha", "fail"} <= set(maps) and maps["N"].shape == (24, 32)
+
+
+def test_verify_passes_then_fails_on_one_pixel(recorded, tmp_path, capsys):
+    """run --verify on the fresh recording passes (bit for bit, same device); altering one pixel makes it fail."""
+    rc = main(["run", str(BRICK_PAN), *ARGS, "--out", str(tmp_path / "v1"), "--verify", str(recorded / "run.zarr")])
+    assert rc == 0 and "OK" in capsys.readouterr().out
+    import zarr
+
+    arr = zarr.open_array(str(recorded / "run.zarr" / "amortized" / "color"), mode="r+")
+    frame = np.asarray(arr[1])
+    frame[5, 7, 0] += 0.25
+    arr[1] = frame
+    rc = main(["run", str(BRICK_PAN), *ARGS, "--out", str(tmp_path / "v2"), "--verify", str(recorded / "run.zarr")])
+    out = capsys.readouterr().out
+    assert rc == 1 and "amortized frame 1: 1 pixels differ" in out and "FAILED" in out
+    assert not (tmp_path / "v2").exists()
+
+
+def test_killed_recording_keeps_written_frames(tmp_path):
+    """SIGKILL mid-recording: every frame the recording reports is readable and it says where it stopped."""
+    path = tmp_path / "k.zarr"
+    cmd = [sys.executable, "-m", "workbench.cli", "run", str(BRICK_PAN), "--size", "64x48", "--frames", "200",
+           "--gt-samples", "4", "--quality-every", "100", "--methods", "noaa", "--quiet", "--out",
+           str(tmp_path / "o"), "--record", str(path)]
+    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    done = 0
+    while time.time() < deadline and done < 5:
+        time.sleep(0.5)
+        if (path / "zarr.json").exists():
+            try:
+                done = Recording(path).frames_done.get("noaa", 0)
+            except WorkbenchError:
+                pass
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    rec = Recording(path)
+    n = rec.frames_done["noaa"]
+    assert 5 <= n < 200 and not rec.complete
+    assert rec.stopped_at() == f"noaa frame {n}"
+    for t in range(n):
+        assert np.isfinite(rec.color("noaa", t)).all()
+    with pytest.raises(WorkbenchError, match="not recorded"):
+        rec.color("noaa", n + 1)
+
+
+def test_bad_recordings_are_clear_errors(tmp_path, capsys):
+    """A missing folder, a non-recording and an existing --record target: one-line errors, exit code 2."""
+    assert main(["run", str(BRICK_PAN), *ARGS, "--out", str(tmp_path / "o"), "--verify", str(tmp_path / "nope")]) == 2
+    assert "recording not found" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["run", str(BRICK_PAN), *ARGS, "--out", str(tmp_path / "o"), "--verify", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "recording" in err
+    assert main(["run", str(BRICK_PAN), *ARGS, "--out", str(tmp_path / "o"), "--record", str(tmp_path / "empty")]) == 2
+    assert "never overwritten" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -1,0 +1,146 @@
+"""Recordings: every frame's outputs and metrics of a run, in a zarr store (SPEC §9).
+
+Layout (one zarr group, a folder):
+
+    zarr.json                 attrs: format, version, session (the session file's data), size,
+                              device, methods, quality_frames, frames_done {method: n}
+    <method>/color            (frames, H, W, 3) float32, one chunk per frame
+    <method>/maps/<name>      (frames, H, W) float32, one chunk per frame (eval, N, alpha, fail, ...)
+    <method>/metrics          (frames, 7) float64: ms, evals mean, evals max, rays per pixel,
+                              PSNR, SSIM, flicker (NaN where not measured)
+
+zarr's LocalStore writes every chunk and every attribute update to a temp file and renames it,
+and `frames_done` is raised only after a frame's chunks are written: a recording killed mid-way
+keeps every frame it reports, and says where it stopped.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.errors import WorkbenchError
+
+FORMAT = "amortized-workbench-recording"
+VERSION = 1
+METRICS = ("ms", "evals_mean", "evals_max", "rays_per_pixel", "psnr", "ssim", "flicker")
+
+
+def _zarr():
+    import zarr
+
+    return zarr
+
+
+class Recorder:
+    """Writes a run frame by frame (pass `add` as `workbench.run.run(..., on_row=...)`)."""
+
+    def __init__(self, path: str | Path, session_data: dict[str, Any], size: tuple[int, int], frames: int,
+                 start: int, device: str, methods: list[str], quality_frames: list[int]) -> None:
+        zarr = _zarr()
+        self.path = Path(path)
+        if self.path.exists():
+            raise WorkbenchError("already exists (a recording is never overwritten)", field="--record")
+        self.w, self.h = size
+        self.frames, self.start = frames, start
+        self.root = zarr.open_group(str(self.path), mode="w-")
+        self.done = {m: 0 for m in methods}
+        self.root.attrs.update({
+            "format": FORMAT, "version": VERSION, "session": session_data, "size": [self.w, self.h],
+            "frames": frames, "start": start, "device": device, "methods": methods,
+            "quality_frames": quality_frames, "frames_done": self.done,
+        })
+        self._arrays: dict[str, Any] = {}
+
+    def _array(self, name: str, shape: tuple[int, ...]) -> Any:
+        a = self._arrays.get(name)
+        if a is None:
+            a = self.root.create_array(name, shape=(self.frames, *shape), chunks=(1, *shape), dtype="float32"
+                                       if name.split("/")[-1] != "metrics" else "float64",
+                                       fill_value=np.nan)
+            self._arrays[name] = a
+        return a
+
+    def add(self, method: str, t: int, color: np.ndarray, maps: dict[str, np.ndarray], row: Any) -> None:
+        i = t - self.start
+        self._array(f"{method}/color", (self.h, self.w, 3))[i] = color.astype(np.float32)
+        for name, m in maps.items():
+            self._array(f"{method}/maps/{name}", (self.h, self.w))[i] = m.astype(np.float32)
+        vals = [row.ms, row.evals_mean, row.evals_max, row.rays_per_pixel, row.psnr, row.ssim, row.flicker]
+        self._array(f"{method}/metrics", (len(METRICS),))[i] = np.array(
+            [np.nan if v is None else v for v in vals], np.float64)
+        self.done[method] = i + 1
+        self.root.attrs["frames_done"] = dict(self.done)  # after the chunks: never claims a missing frame
+
+
+class Recording:
+    """A recording opened for reading; every frame it reports done loads alone."""
+
+    def __init__(self, path: str | Path) -> None:
+        zarr = _zarr()
+        self.path = Path(path)
+        if not self.path.exists():
+            raise WorkbenchError("recording not found", file=self.path)
+        try:
+            self.root = zarr.open_group(str(self.path), mode="r")
+            attrs = dict(self.root.attrs)
+        except Exception as exc:  # zarr raises several types for a damaged store
+            raise WorkbenchError(f"not a readable recording ({type(exc).__name__})", file=self.path) from None
+        if attrs.get("format") != FORMAT:
+            raise WorkbenchError("not a workbench recording", file=self.path, field="format")
+        if attrs.get("version") != VERSION:
+            raise WorkbenchError(f"unsupported recording version {attrs.get('version')!r} (this workbench reads "
+                                 f"{VERSION})", file=self.path, field="version")
+        self.attrs = attrs
+        self.methods: list[str] = list(attrs["methods"])
+        self.frames_done: dict[str, int] = dict(attrs["frames_done"])
+        self.start = int(attrs["start"])
+
+    @property
+    def complete(self) -> bool:
+        return all(self.frames_done.get(m, 0) == self.attrs["frames"] for m in self.methods)
+
+    def stopped_at(self) -> str:
+        for m in self.methods:
+            if self.frames_done.get(m, 0) < self.attrs["frames"]:
+                return f"{m} frame {self.start + self.frames_done.get(m, 0)}"
+        return "complete"
+
+    def _check(self, method: str, t: int) -> int:
+        i = t - self.start
+        if method not in self.frames_done or not 0 <= i < self.frames_done[method]:
+            raise WorkbenchError(f"frame {t} of '{method}' was not recorded (stopped at {self.stopped_at()})",
+                                 file=self.path)
+        return i
+
+    def color(self, method: str, t: int) -> np.ndarray:
+        return np.asarray(self.root[f"{method}/color"][self._check(method, t)])
+
+    def maps(self, method: str, t: int) -> dict[str, np.ndarray]:
+        i = self._check(method, t)
+        grp = f"{method}/maps"
+        if grp not in self.root:
+            return {}
+        return {name: np.asarray(a[i]) for name, a in self.root[grp].arrays()}
+
+    def metrics(self, method: str, t: int) -> dict[str, float | None]:
+        row = np.asarray(self.root[f"{method}/metrics"][self._check(method, t)])
+        return {k: (None if np.isnan(v) else float(v)) for k, v in zip(METRICS, row)}
+
+
+def verify(recording: Recording, colors: dict[str, dict[int, np.ndarray]], device: str) -> list[str]:
+    """Compare re-rendered colours with a recording: bit for bit on the device that recorded it,
+    within 2e-3 (one half-float step of the amortized buffers) on another. Lines of differences."""
+    same_device = recording.attrs["device"] == device
+    tol = 0.0 if same_device else 2e-3
+    bad = []
+    for m, frames in colors.items():
+        for t, c in sorted(frames.items()):
+            rec = recording.color(m, t)
+            d = float(np.max(np.abs(rec.astype(np.float64) - c.astype(np.float64))))
+            if d > tol:
+                n = int(np.count_nonzero(np.abs(rec - c).max(axis=-1) > tol))
+                bad.append(f"{m} frame {t}: {n} pixels differ, max |difference| {d:.3g} (tolerance {tol:g})")
+    return bad
