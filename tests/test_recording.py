@@ -102,3 +102,31 @@ def test_bad_recordings_are_clear_errors(tmp_path, capsys):
     assert main(["run", str(BRICK_PAN), *ARGS, "--out", str(tmp_path / "o"), "--record", str(tmp_path / "empty")]) == 2
     assert "never overwritten" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_replay_writes_the_same_reports(recorded, tmp_path):
+    """replay (headless) writes the same summary.json figures and frames.csv as the run it recorded."""
+    import json
+
+    assert main(["replay", str(recorded / "run.zarr"), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    run_s = json.loads((recorded / "out" / "summary.json").read_text())
+    rep_s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    for k in ("size", "frames", "device", "scene", "quality_frames", "quality_every"):
+        assert rep_s[k] == run_s[k], k
+    for m, v in run_s["methods"].items():
+        for k in ("psnr_mean", "psnr_min", "ssim_mean", "ms_per_frame", "ms_per_pass", "evals_per_pixel_mean",
+                  "rays_per_pixel_mean", "state_bytes"):
+            assert rep_s["methods"][m][k] == pytest.approx(v[k], rel=1e-6), (m, k)
+    assert (tmp_path / "r" / "frames.csv").read_text() == (recorded / "out" / "frames.csv").read_text()
+    assert (tmp_path / "r" / "side_by_side.png").stat().st_size > 1000
+
+
+def test_replay_refuses_incomplete(tmp_path, capsys):
+    """Replaying a recording that stopped mid-way is a one-line error naming where it stopped."""
+    from workbench.recording import Recorder
+
+    rec = Recorder(tmp_path / "part.zarr", {}, (4, 3), 5, 0, "dev", ["noaa"], [0], "brick")
+    del rec
+    assert main(["replay", str(tmp_path / "part.zarr"), "--out", str(tmp_path / "o")]) == 2
+    assert "stopped at noaa frame 0" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

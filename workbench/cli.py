@@ -61,7 +61,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from workbench.recording import Recording
 
         rec_in = Recording(args.verify)
-        on_row = lambda m, t, o, row: verify_colors.setdefault(m, {}).__setitem__(t, o.color)  # noqa: E731
+        on_row = lambda m, t, o, row, sb: verify_colors.setdefault(m, {}).__setitem__(t, o.color)  # noqa: E731
     elif args.record:
         from workbench.recording import Recorder
         from workbench.run import quality_frames
@@ -69,9 +69,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         rec_path = Path(args.record)
         session_data = s.to_dict(rec_path.parent) if s.scene_path is not None else {}
         device = renderer.gpu.device_name if renderer else __import__("gpu").default_context().device_name
-        recorder = Recorder(rec_path, session_data, s.size, s.frames, s.start, device, s.methods, quality_frames(s))
-        on_row = lambda m, t, o, row: recorder.add(m, t, o.color, o.maps, row)  # noqa: E731
-    result = run(s, progress=not args.quiet, renderer=renderer, sweep_jittered=args.sweep_jittered, on_row=on_row)
+        recorder = Recorder(rec_path, session_data, s.size, s.frames, s.start, device, s.methods, quality_frames(s),
+                            s.scene.name)
+        on_row = lambda m, t, o, row, sb: recorder.add(m, t, o.color, o.maps, row, sb)  # noqa: E731
+    result = run(s, progress=not args.quiet, renderer=renderer, sweep_jittered=args.sweep_jittered, on_row=on_row,
+                 on_gt=recorder.add_groundtruth if recorder is not None else None)
     if rec_in is not None:
         from workbench.recording import verify
 
@@ -107,6 +109,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    """Headless replay: the same summary.json, frames.csv and PNGs as `run`, from the recording alone."""
+    from workbench import report
+    from workbench.recording import Recording, replay_result
+
+    result = replay_result(Recording(args.recording))
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError("exists and is not a folder", field="--out")
+    report.write_all(result, out)
+    if not args.quiet:
+        print(f"replayed {args.recording}: wrote {out}/summary.json, frames.csv, side_by_side.png, psnr.png")
+    return 0
+
+
 def cmd_precompute_alpha(args: argparse.Namespace) -> int:
     from workbench import alpha_table
 
@@ -134,6 +151,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--verify", help="re-render and compare with this recording (bit for bit on its device)")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
+    p = sub.add_parser("replay", help="replay a recording headless: the same reports as run, nothing re-rendered")
+    p.add_argument("recording")
+    p.add_argument("--out", default="out/replay")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_replay)
     b = sub.add_parser("bench", help="every method on the same frames of several sessions: cost and quality table")
     b.add_argument("sessions", nargs="+")
     b.add_argument("--frames", type=int)

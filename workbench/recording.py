@@ -8,6 +8,8 @@ Layout (one zarr group, a folder):
     <method>/maps/<name>      (frames, H, W) float32, one chunk per frame (eval, N, alpha, fail, ...)
     <method>/metrics          (frames, 7) float64: ms, evals mean, evals max, rays per pixel,
                               PSNR, SSIM, flicker (NaN where not measured)
+    <method>/passes/metrics   (frames, P) float64: ms per pass, in the order attrs["passes"][method]
+    groundtruth/color         (frames, H, W, 3) float32, on the quality frames (NaN elsewhere)
 
 zarr's LocalStore writes every chunk and every attribute update to a temp file and renames it,
 and `frames_done` is raised only after a frame's chunks are written: a recording killed mid-way
@@ -38,7 +40,7 @@ class Recorder:
     """Writes a run frame by frame (pass `add` as `workbench.run.run(..., on_row=...)`)."""
 
     def __init__(self, path: str | Path, session_data: dict[str, Any], size: tuple[int, int], frames: int,
-                 start: int, device: str, methods: list[str], quality_frames: list[int]) -> None:
+                 start: int, device: str, methods: list[str], quality_frames: list[int], scene_name: str) -> None:
         zarr = _zarr()
         self.path = Path(path)
         if self.path.exists():
@@ -50,9 +52,11 @@ class Recorder:
         self.root.attrs.update({
             "format": FORMAT, "version": VERSION, "session": session_data, "size": [self.w, self.h],
             "frames": frames, "start": start, "device": device, "methods": methods,
-            "quality_frames": quality_frames, "frames_done": self.done,
+            "quality_frames": quality_frames, "frames_done": self.done, "scene": scene_name, "passes": {},
         })
+        self.passes: dict[str, list[str]] = {}
         self._arrays: dict[str, Any] = {}
+        self.state_bytes: dict[str, int] = {}
 
     def _array(self, name: str, shape: tuple[int, ...]) -> Any:
         a = self._arrays.get(name)
@@ -63,16 +67,26 @@ class Recorder:
             self._arrays[name] = a
         return a
 
-    def add(self, method: str, t: int, color: np.ndarray, maps: dict[str, np.ndarray], row: Any) -> None:
+    def add_groundtruth(self, t: int, image: np.ndarray) -> None:
+        self._array("groundtruth/color", (self.h, self.w, 3))[t - self.start] = image.astype(np.float32)
+
+    def add(self, method: str, t: int, color: np.ndarray, maps: dict[str, np.ndarray], row: Any,
+            state_bytes: int) -> None:
         i = t - self.start
+        self.state_bytes[method] = int(state_bytes)
         self._array(f"{method}/color", (self.h, self.w, 3))[i] = color.astype(np.float32)
         for name, m in maps.items():
             self._array(f"{method}/maps/{name}", (self.h, self.w))[i] = m.astype(np.float32)
         vals = [row.ms, row.evals_mean, row.evals_max, row.rays_per_pixel, row.psnr, row.ssim, row.flicker]
         self._array(f"{method}/metrics", (len(METRICS),))[i] = np.array(
             [np.nan if v is None else v for v in vals], np.float64)
+        names = self.passes.setdefault(method, sorted(row.passes))  # fixed at a method's first frame
+        self._array(f"{method}/passes/metrics", (len(names),))[i] = np.array(
+            [row.passes.get(n, np.nan) for n in names], np.float64)
         self.done[method] = i + 1
-        self.root.attrs["frames_done"] = dict(self.done)  # after the chunks: never claims a missing frame
+        # After the chunks: never claims a missing frame.
+        self.root.attrs.update({"frames_done": dict(self.done), "state_bytes": dict(self.state_bytes),
+                                "passes": self.passes})
 
 
 class Recording:
@@ -129,6 +143,11 @@ class Recording:
         row = np.asarray(self.root[f"{method}/metrics"][self._check(method, t)])
         return {k: (None if np.isnan(v) else float(v)) for k, v in zip(METRICS, row)}
 
+    def passes(self, method: str, t: int) -> dict[str, float]:
+        names = self.attrs.get("passes", {}).get(method, [])
+        row = np.asarray(self.root[f"{method}/passes/metrics"][self._check(method, t)])
+        return {n: float(v) for n, v in zip(names, row) if not np.isnan(v)}
+
 
 def verify(recording: Recording, colors: dict[str, dict[int, np.ndarray]], device: str) -> list[str]:
     """Compare re-rendered colours with a recording: bit for bit on the device that recorded it,
@@ -144,3 +163,39 @@ def verify(recording: Recording, colors: dict[str, dict[int, np.ndarray]], devic
                 n = int(np.count_nonzero(np.abs(rec - c).max(axis=-1) > tol))
                 bad.append(f"{m} frame {t}: {n} pixels differ, max |difference| {d:.3g} (tolerance {tol:g})")
     return bad
+
+
+def replay_result(rec: Recording) -> Any:
+    """The run a recording holds, as a `workbench.run.RunResult` (for the same reports as `run`)."""
+    from workbench.run import FrameRow, RunResult
+    from workbench.session import Session
+
+    a = rec.attrs
+    if not rec.complete:
+        raise WorkbenchError(f"recording is incomplete (stopped at {rec.stopped_at()}); replay needs every frame",
+                             file=rec.path)
+    w, h = a["size"]
+    head = a["session"].get("session", {})
+    s = Session(scene=_ReplayScene(a.get("scene", rec.path.stem)), size=(w, h), start=rec.start, frames=a["frames"],
+                methods=list(rec.methods), params=a["session"].get("params", {}),
+                quality_every=head.get("quality_every", 1), quality_start=head.get("quality_start"),
+                gt_samples=head.get("gt_samples", 256))
+    rows = []
+    for m in rec.methods:
+        for t in range(rec.start, rec.start + a["frames"]):
+            v = rec.metrics(m, t)
+            rows.append(FrameRow(m, t, v["ms"], v["evals_mean"], v["evals_max"], v["rays_per_pixel"], v["psnr"],
+                                 v["ssim"], v["flicker"], rec.passes(m, t)))
+    qf = list(a["quality_frames"])
+    showcase_t = qf[-1]
+    showcase = {m: rec.color(m, showcase_t) for m in rec.methods}
+    showcase["groundtruth"] = np.asarray(rec.root["groundtruth/color"][showcase_t - rec.start])
+    return RunResult(s, a["device"], rows, {m: int(a["state_bytes"][m]) for m in rec.methods}, qf, showcase,
+                     showcase_t, None, {m: rec.maps(m, showcase_t) for m in rec.methods})
+
+
+class _ReplayScene:
+    """Stands where a Scene is expected in reports of a replayed run: they only read its name."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name

@@ -132,9 +132,11 @@ def sweep_jittered_alpha(session: Session, r: Renderer, refs: dict[int, np.ndarr
 
 def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, FrameOutput], None] | None = None,
         renderer: Renderer | None = None, sweep_jittered: bool = False,
-        on_row: Callable[[str, int, FrameOutput, FrameRow], None] | None = None) -> RunResult:
+        on_row: Callable[[str, int, FrameOutput, FrameRow, int], None] | None = None,
+        on_gt: Callable[[int, np.ndarray], None] | None = None) -> RunResult:
     """Render every method of the session; `on_frame` sees each output as it renders, `on_row`
-    (recording) each output with its metrics."""
+    (recording) each output with its metrics and the method's state bytes, `on_gt` each
+    ground-truth frame."""
     w, h = session.size
     r = renderer or Renderer(session.scene, w, h)
     qf = quality_frames(session)
@@ -153,6 +155,8 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
         was_cached = gt.cached(t)
         t0 = time.perf_counter()
         refs[t] = gt.render(t)
+        if on_gt is not None:
+            on_gt(t, refs[t])
         if not was_cached:
             gt_times.append((time.perf_counter() - t0) * 1e3)
     showcase["groundtruth"] = refs[showcase_t]
@@ -181,7 +185,7 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
                     row.flicker = metrics.flicker(refs[t - 1], refs[t], prev[1], out.color)
             prev = (t, out.color)
             if on_row is not None:
-                on_row(key, t, out, row)
+                on_row(key, t, out, row, m.state_bytes())
             if t == showcase_t:
                 showcase[key] = out.color
                 maps[key] = out.maps

@@ -14,7 +14,7 @@ Example (sessions/scenes/brick.toml):
 
     [[objects]]
     name = "wall"
-    mesh = "plane"            # plane | box | sphere | cylinder | torus | a path (OBJ, PLY, GLB, ...)
+    mesh = "plane"            # plane | box | sphere | cylinder | torus | lathe | a path (OBJ, PLY, GLB, ...)
     size = [8, 6]
     material = "brick"
     params = { scale = 4.0 }
@@ -46,7 +46,7 @@ from workbench.materials import MATERIALS, material_params
 from workbench.motion import Motion, euler_matrix
 from workbench.schema import Table, read_table
 
-PRIMITIVES = {"plane", "box", "sphere", "cylinder", "torus"}
+PRIMITIVES = {"plane", "box", "sphere", "cylinder", "torus", "lathe"}
 
 # Frame record layout, shared with the kernels through -D defines (shaders/common/frame.cl):
 # float4 rows: world->camera 3×4, intrinsics, eye, light, light colour+ambient, background,
@@ -102,9 +102,67 @@ def _primitive(kind: str, tbl: Table) -> Any:
         r = tbl.num("radius", default=0.5, lo=1e-6)
         h = tbl.num("height", default=1.0, lo=1e-6)
         return o3d.geometry.TriangleMesh.create_cylinder(r, h, resolution=tbl.int("resolution", default=40, lo=3, hi=400))
+    if kind == "lathe":
+        v, f = _lathe(tbl)
+        return o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f))
     r1 = tbl.num("radius", default=1.0, lo=1e-6)
     r2 = tbl.num("tube_radius", default=0.3, lo=1e-6)
     return o3d.geometry.TriangleMesh.create_torus(r1, r2)
+
+
+def _lathe(tbl: Table) -> tuple[np.ndarray, np.ndarray]:
+    """A surface of revolution about the object's y axis: `profile` = [[radius, height], ...] from
+    bottom to top, swept over `segments` angular steps. An end of the profile with radius > 0 is
+    closed by a flat cap, so a profile that starts and ends off the axis still gives a closed mesh."""
+    prof = tbl.data.get("profile")
+    field_name = tbl.path("profile")
+    if prof is None:
+        raise WorkbenchError("is required", file=tbl.file, field=field_name)
+    ok = isinstance(prof, list) and all(
+        isinstance(q, list) and len(q) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in q)
+        for q in prof
+    )
+    if not ok:
+        raise WorkbenchError("must be a list of [radius, height] number pairs", file=tbl.file, field=field_name)
+    if len(prof) < 2:
+        raise WorkbenchError(f"needs at least 2 points, got {len(prof)}", file=tbl.file, field=field_name)
+    pr = np.asarray(prof, np.float64)
+    if not np.all(np.isfinite(pr)):
+        raise WorkbenchError("must be finite", file=tbl.file, field=field_name)
+    if np.any(pr[:, 0] < 0):
+        i = int(np.argmax(pr[:, 0] < 0))
+        raise WorkbenchError(f"radius must be >= 0 (point {i} has {pr[i, 0]:g})", file=tbl.file, field=field_name)
+    if not np.any(pr[:, 0] > 0):
+        raise WorkbenchError("needs a point with radius > 0", file=tbl.file, field=field_name)
+    seg = tbl.int("segments", default=48, lo=3, hi=1024)
+    th = 2 * np.pi * np.arange(seg) / seg
+    c, s = np.cos(th), np.sin(th)
+    rings = np.stack([pr[:, :1] * c, np.repeat(pr[:, 1:2], seg, axis=1), pr[:, :1] * s], axis=-1)  # (P, S, 3)
+    v = [rings.reshape(-1, 3)]
+    n_p = len(pr)
+    j = np.arange(seg)
+    j1 = (j + 1) % seg
+    faces = []
+    for i in range(n_p - 1):
+        a, b = i * seg + j, i * seg + j1
+        a2, b2 = a + seg, b + seg
+        # Wound so that the normals point away from the axis when the profile rises (height grows).
+        faces.append(np.stack([a, a2, b], axis=1))
+        faces.append(np.stack([b, a2, b2], axis=1))
+    nv = n_p * seg
+    for end, down in ((0, True), (n_p - 1, False)):
+        if pr[end, 0] > 0:
+            v.append(np.array([[0.0, pr[end, 1], 0.0]]))
+            ring = end * seg + j
+            ctr = np.full(seg, nv)
+            tri = np.stack([ctr, ring, ring[j1]], axis=1) if down else np.stack([ctr, ring[j1], ring], axis=1)
+            faces.append(tri)
+            nv += 1
+    # Points on the axis (radius 0) collapse to one vertex; triangles that lose an edge go.
+    v_all, inv = np.unique(np.round(np.concatenate(v), 12), axis=0, return_inverse=True)
+    f = inv.reshape(-1)[np.concatenate(faces)]
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    return v_all, f.astype(np.int64)
 
 
 def load_mesh(spec: str, tbl: Table, base: Path | None) -> Mesh:
@@ -197,8 +255,8 @@ class Scene:
         objects = []
         for ot in root.list_of_tables("objects", min_len=1):
             ot.reject_unknown(
-                {"name", "mesh", "size", "radius", "tube_radius", "height", "resolution", "material", "params",
-                 "translate", "rotate_deg", "scale", "motion"}
+                {"name", "mesh", "size", "radius", "tube_radius", "height", "resolution", "profile", "segments",
+                 "material", "params", "translate", "rotate_deg", "scale", "motion"}
             )
             mat = ot.str("material")
             if mat not in MATERIALS:
