@@ -63,13 +63,14 @@ def test_verify_passes_then_fails_on_one_pixel(recorded, tmp_path, capsys):
     assert not (tmp_path / "v2").exists()
 
 
-def test_killed_recording_keeps_written_frames(tmp_path):
-    """SIGKILL mid-recording: every frame the recording reports is readable and it says where it stopped."""
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
+def test_killed_recording_keeps_written_frames(tmp_path, sig):
+    """SIGKILL or SIGINT mid-recording: every frame the recording reports is readable and it says where it stopped."""
     path = tmp_path / "k.zarr"
     cmd = [sys.executable, "-m", "workbench.cli", "run", str(BRICK_PAN), "--size", "64x48", "--frames", "200",
            "--gt-samples", "4", "--quality-every", "100", "--methods", "noaa", "--quiet", "--out",
            str(tmp_path / "o"), "--record", str(path)]
-    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     done = 0
     while time.time() < deadline and done < 5:
@@ -79,8 +80,10 @@ def test_killed_recording_keeps_written_frames(tmp_path):
                 done = Recording(path).frames_done.get("noaa", 0)
             except WorkbenchError:
                 pass
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
+    os.kill(p.pid, sig)
+    _, err = p.communicate(timeout=60)
+    if sig == signal.SIGINT:
+        assert p.returncode == 130 and "stopped at noaa frame" in err and "Traceback" not in err
     rec = Recording(path)
     n = rec.frames_done["noaa"]
     assert 5 <= n < 200 and not rec.complete

@@ -72,8 +72,16 @@ def cmd_run(args: argparse.Namespace) -> int:
         recorder = Recorder(rec_path, session_data, s.size, s.frames, s.start, device, s.methods, quality_frames(s),
                             s.scene.name)
         on_row = lambda m, t, o, row, sb: recorder.add(m, t, o.color, o.maps, row, sb)  # noqa: E731
-    result = run(s, progress=not args.quiet, renderer=renderer, sweep_jittered=args.sweep_jittered, on_row=on_row,
-                 on_gt=recorder.add_groundtruth if recorder is not None else None)
+    try:
+        result = run(s, progress=not args.quiet, renderer=renderer, sweep_jittered=args.sweep_jittered,
+                     on_row=on_row, on_gt=recorder.add_groundtruth if recorder is not None else None)
+    except KeyboardInterrupt:
+        if recorder is not None:
+            from workbench.recording import Recording
+
+            print(f"workbench: recording {args.record} stopped at {Recording(args.record).stopped_at()}; "
+                  "the frames before it are readable", file=sys.stderr)
+        raise
     if rec_in is not None:
         from workbench.recording import verify
 
