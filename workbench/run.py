@@ -1,6 +1,7 @@
 """`workbench run`: every method over the same frames, metrics against ground truth, reports.
 
-Frames are rendered method by method in one process (each method keeps its own history).
+Frames are rendered in one process, frame by frame, every method in turn (alternating order),
+each method keeping its own history.
 Quality (PSNR, SSIM, flicker) is measured on the frames t with (t - start) % quality_every == 0,
 the same frames for every method; cost (ms per pass, evaluations and rays per pixel, state bytes)
 on every frame. Each method renders one warm-up frame (then resets) so OpenCL JIT time is not
@@ -143,7 +144,6 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
     gt = GroundTruth(r, samples=session.gt_samples, seed=session.seed)
     showcase_t = qf[-1]
     rows: list[FrameRow] = []
-    state: dict[str, int] = {}
     showcase: dict[str, np.ndarray] = {}
     maps: dict[str, dict[str, np.ndarray]] = {}
 
@@ -166,13 +166,19 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
         best = max(sweep, key=sweep.get)
         session.params.setdefault("jittered", {})["alpha"] = best
 
+    # Every method renders frame t before any renders t + 1, in alternating order, so machine
+    # drift (this is a shared 2-core machine) hits all methods alike.
+    methods: dict[str, Method] = {}
     for key in session.methods:
-        m: Method = make_method(key, r, session.params.get(key), seed=session.seed)
+        m = make_method(key, r, session.params.get(key), seed=session.seed)
         m.render(session.start)  # warm-up: JIT-compiles every kernel of the method
         m.reset()
-        prev: tuple[int, np.ndarray] | None = None
-        bar = tqdm(session.frame_range, desc=key, unit="frame", disable=not progress, file=sys.stderr)
-        for t in bar:
+        methods[key] = m
+    prev: dict[str, tuple[int, np.ndarray]] = {}
+    bar = tqdm(session.frame_range, desc="methods", unit="frame", disable=not progress, file=sys.stderr)
+    for n, t in enumerate(bar):
+        for key in (session.methods if n % 2 == 0 else session.methods[::-1]):
+            m = methods[key]
             out = m.render(t)
             if on_frame is not None:
                 on_frame(key, t, out)
@@ -181,15 +187,17 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
             if t in refs:
                 row.psnr = metrics.psnr(refs[t], out.color)
                 row.ssim = metrics.ssim(refs[t], out.color)
-                if prev is not None and prev[0] == t - 1 and (t - 1) in refs:
-                    row.flicker = metrics.flicker(refs[t - 1], refs[t], prev[1], out.color)
-            prev = (t, out.color)
+                p = prev.get(key)
+                if p is not None and p[0] == t - 1 and (t - 1) in refs:
+                    row.flicker = metrics.flicker(refs[t - 1], refs[t], p[1], out.color)
+            prev[key] = (t, out.color)
             if on_row is not None:
                 on_row(key, t, out, row, m.state_bytes())
             if t == showcase_t:
                 showcase[key] = out.color
                 maps[key] = out.maps
             rows.append(row)
-        state[key] = m.state_bytes()
+    state = {key: m.state_bytes() for key, m in methods.items()}
+    rows.sort(key=lambda row: (session.methods.index(row.method), row.frame))  # reports list method by method
     return RunResult(session, r.gpu.device_name, rows, state, qf, showcase, showcase_t,
                      statistics.median(gt_times) if gt_times else None, maps, sweep)
