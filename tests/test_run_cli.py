@@ -164,3 +164,20 @@ def test_quality_frames_start_and_step():
     s.quality_start = 60
     with pytest.raises(WorkbenchError, match="quality_start"):
         quality_frames(s)
+
+
+def test_pareto_front():
+    """The Pareto front keeps exactly the points no other point beats on both cost and quality."""
+    from workbench.bench import pareto
+
+    pts = [(1.0, 20.0), (2.0, 25.0), (3.0, 24.0), (10.0, 30.0), (2.5, 25.0), (0.5, 10.0)]
+    assert pareto(pts) == [5, 0, 1, 3]
+
+
+def test_bench_writes_table_and_charts(tmp_path, capsys):
+    """`workbench bench` on a tiny run writes bench.md/bench.csv with the bar lines and one chart per session."""
+    assert main(["bench", str(BRICK_PAN), "--size", "32x24", "--frames", "3", "--methods", "noaa,ss2,amortized",
+                 "--out", str(tmp_path), "--quiet"]) == 0
+    md = (tmp_path / "bench.md").read_text()
+    assert "| brick_pan | amortized |" in md and "B/px of state" in md
+    assert (tmp_path / "brick_pan_chart.png").stat().st_size > 5000

@@ -80,12 +80,54 @@ def markdown(rows: list[dict[str, Any]], bar_lines: list[str]) -> str:
     return "\n".join(lines) + "\n\n" + "\n".join(f"- {b}" for b in bar_lines) + "\n"
 
 
+def pareto(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of the points no other point beats on both cost (lower) and quality (higher), by cost."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], -points[i][1]))
+    front, best = [], -float("inf")
+    for i in order:
+        if points[i][1] > best:
+            front.append(i)
+            best = points[i][1]
+    return front
+
+
+def chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
+    """PSNR against ms per frame (log) and against evaluations per pixel, one point per method, Pareto front drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in rows if r["psnr"] is not None]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, cost, label in ((axes[0], "ms_per_frame", "ms per frame (log)"),
+                            (axes[1], "evals_per_pixel", "shader evaluations per pixel (log)")):
+        pts = [(r[cost], r["psnr"]) for r in rows]
+        for r, (x, y) in zip(rows, pts):
+            ax.scatter([x], [y], s=30, zorder=3)
+            ax.annotate(r["method"], (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        front = pareto(pts)
+        ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "k--", lw=1, label="Pareto front")
+        ax.set_xscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("PSNR (dB)")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{name}: quality against cost")
+    fig.tight_layout()
+    data = report._png(fig)
+    plt.close(fig)
+    return data
+
+
 def bench(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool = True) -> list[str]:
     rows: list[dict[str, Any]] = []
     for name, s in sessions:
         result = run(s, progress=progress, sweep_jittered=True)  # jittered at its best α, as in the paper
         report.write_all(result, out_dir / name)
-        rows += bench_rows(name, result.summary())
+        session_rows = bench_rows(name, result.summary())
+        report.write_atomic(out_dir / f"{name}_chart.png", chart_png(name, session_rows))
+        rows += session_rows
     bar_lines = bars(rows)
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
