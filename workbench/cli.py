@@ -132,6 +132,24 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_gui(args: argparse.Namespace) -> int:
+    from workbench import session as sessions
+
+    s = sessions.load(args.target)
+    _apply_overrides(s, args)
+    if args.frame is not None and not s.start <= args.frame < s.start + s.frames:
+        raise WorkbenchError(f"frame {args.frame} is outside {s.start}..{s.start + s.frames - 1}", field="--frame")
+    from workbench.gui.app import WorkbenchApp
+
+    app = WorkbenchApp(s, offscreen=bool(args.screenshot))
+    if args.screenshot:
+        app.screenshot(Path(args.screenshot), args.frame if args.frame is not None else s.start)
+        print(f"wrote {args.screenshot}")
+        return 0
+    app.run_interactive()
+    return 0
+
+
 def cmd_precompute_alpha(args: argparse.Namespace) -> int:
     from workbench import alpha_table
 
@@ -159,6 +177,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--verify", help="re-render and compare with this recording (bit for bit on its device)")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
+    gui = sub.add_parser("gui", help="the desktop workbench (VTK); --screenshot renders it offscreen")
+    gui.add_argument("target", help="session or scene file")
+    gui.add_argument("--screenshot", help="write the window at --frame to this PNG and exit (no display needed)")
+    gui.add_argument("--frame", type=int)
+    gui.add_argument("--size")
+    gui.add_argument("--frames", type=int)
+    gui.add_argument("--methods")
+    gui.add_argument("--gt-samples", type=int)
+    gui.set_defaults(func=cmd_gui)
     p = sub.add_parser("replay", help="replay a recording headless: the same reports as run, nothing re-rendered")
     p.add_argument("recording")
     p.add_argument("--out", default="out/replay")

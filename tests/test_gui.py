@@ -1,0 +1,69 @@
+"""The desktop workbench offscreen (VTK's EGL window, no display): the grid renders every view, the
+screenshot has the expected layout, and changing τ_b changes the amortized view."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import BRICK_PAN
+
+from workbench import session as sessions
+from workbench.cli import main
+
+W, H = 64, 48
+
+
+@pytest.fixture(scope="module")
+def shot(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gui") / "shot.png"
+    assert main(["gui", str(BRICK_PAN), "--size", f"{W}x{H}", "--gt-samples", "8", "--frame", "4",
+                 "--screenshot", str(out)]) == 0
+    import matplotlib.image
+
+    return matplotlib.image.imread(out)[..., :3]
+
+
+def _cells(img: np.ndarray, names: list[str]) -> dict[str, np.ndarray]:
+    from workbench.gui.views import LABEL_PX
+
+    cols = min(4, len(names))
+    cells = {}
+    for n, name in enumerate(names):
+        r, c = divmod(n, cols)
+        y0 = r * (H + LABEL_PX) + LABEL_PX
+        cells[name] = img[y0 : y0 + H, c * W : (c + 1) * W]
+    return cells
+
+
+def test_screenshot_layout(shot):
+    """Every view of the grid is drawn: method images non-blank and distinct, maps and plot present."""
+    from workbench.gui.model import WorkbenchModel
+
+    names = WorkbenchModel.view_names(type("S", (), {"session": sessions.load(BRICK_PAN)})())
+    rows = -(-len(names) // 4)
+    assert shot.shape[:2] == (rows * (H + 18), 4 * W)
+    cells = _cells(shot, names)
+    for name in ("noaa", "jittered", "ss4", "amortized", "groundtruth", "psnr"):
+        assert cells[name].std() > 0.02, f"{name} view is blank"
+    assert np.abs(cells["noaa"] - cells["ss4"]).mean() > 0.01, "noaa and ss4 views are the same"
+    # The eval map after start-up is all single evaluations: white.
+    assert cells["amortized eval"].mean() > 0.95
+    # Labels are drawn in the strip above each view (white text on the dark background).
+    assert shot[:18, :W].max() > 0.8
+
+
+def test_tau_b_changes_amortized_view():
+    """Setting τ_b on the model re-renders the amortized method with it: its image changes, noaa's does not."""
+    from workbench.gui.model import WorkbenchModel
+
+    s = sessions.load(BRICK_PAN)
+    s.size, s.gt_samples = (W, H), 8
+    m = WorkbenchModel(s)
+    m.render_to(8, with_groundtruth=False)
+    a0, n0 = m.images(8)["amortized"][0].copy(), m.images(8)["noaa"][0].copy()
+    m.set_params("amortized", tau_b=0.07)  # near σ_g²: α_τb forces α towards 1
+    m.render_to(8, with_groundtruth=False)
+    a1, n1 = m.images(8)["amortized"][0], m.images(8)["noaa"][0]
+    assert np.abs(a1 - a0).mean() > 1e-3
+    assert np.array_equal(n0, n1)
+    assert s.params["amortized"]["tau_b"] == 0.07

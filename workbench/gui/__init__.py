@@ -1,0 +1,1 @@
+"""The desktop workbench (SPEC §8): model (model.py) apart from the VTK views (views.py)."""
