@@ -6,7 +6,8 @@ cd "$(dirname "$0")/.."
 
 # Open3D (open3d-cpu) links libusb-1.0, libEGL, libGL, libX11; VTK renders offscreen through
 # EGL on Mesa's llvmpipe (libegl-mesa0, libgl1-mesa-dri) when there is no display.
-PKGS="libusb-1.0-0 libegl1 libgl1 libx11-6 libegl-mesa0 libgl1-mesa-dri"
+# xvfb: the tests open a real window on a virtual X display.
+PKGS="libusb-1.0-0 libegl1 libgl1 libx11-6 libegl-mesa0 libgl1-mesa-dri xvfb"
 missing=""
 for p in $PKGS; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

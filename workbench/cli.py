@@ -141,7 +141,7 @@ def cmd_gui(args: argparse.Namespace) -> int:
         raise WorkbenchError(f"frame {args.frame} is outside {s.start}..{s.start + s.frames - 1}", field="--frame")
     from workbench.gui.app import WorkbenchApp
 
-    app = WorkbenchApp(s, offscreen=bool(args.screenshot))
+    app = WorkbenchApp(s, offscreen=bool(args.screenshot) and not args.window)
     if args.screenshot:
         app.screenshot(Path(args.screenshot), args.frame if args.frame is not None else s.start)
         print(f"wrote {args.screenshot}")
@@ -181,6 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     gui.add_argument("target", help="session or scene file")
     gui.add_argument("--screenshot", help="write the window at --frame to this PNG and exit (no display needed)")
     gui.add_argument("--frame", type=int)
+    gui.add_argument("--window", action="store_true", help="with --screenshot: draw in a real window (e.g. under Xvfb)")
     gui.add_argument("--size")
     gui.add_argument("--frames", type=int)
     gui.add_argument("--methods")
