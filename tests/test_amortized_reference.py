@@ -343,26 +343,24 @@ def test_bilinear_form_is_the_tent_sum_reference():
 
 PROBE = """
 #include "amortized/gather.cl"
-// One reprojection per work-item through gather.cl's reconstruct4: screen position s (camera-space
-// point (s, 1) under unit intrinsics), radius r, buffer k alone (has_buffer = 1 << k), 4×4 texels.
+// One reprojection per work-item through gather.cl's reconstruct8, lane 0 only: screen position s
+// (camera-space point (s, 1) under unit intrinsics), radius r, buffer k, 4×4 texels.
 __kernel void probe(__global const float2* r_s, __global const float* r_r, __global const int* r_k,
                     __global const float4* r_intr, __global const half* r_planes,
                     __global float4* rw_acc, __global uint* rw_ok) {
     int j = get_global_id(0);
-    Lanes3 pc;
-    pc.x = (float4)(r_s[j].x);
-    pc.y = (float4)(r_s[j].y);
-    pc.z = (float4)(1.0f);
-    float4 acc = (float4)(0.0f);
-    rw_ok[j] = reconstruct4(pc, r_intr, (float4)(r_r[j]), 4, 4, r_planes + (size_t)j * 4 * 16 * 4, 16,
-                            1 << r_k[j], 0.5f, &acc);
-    rw_acc[j] = acc;
+    float8 acc[4];  // r, g, b, w planes
+    for (int c = 0; c < 4; ++c) acc[c] = (float8)(0.0f);
+    uint ok = reconstruct8(r_k[j], (float8)(r_s[j].x), (float8)(r_s[j].y), (float8)(1.0f), (float8)(r_r[j]), 1,
+                           r_intr, 4, 4, r_planes + (size_t)j * 4 * 16 * 4, 16, 0.5f, acc);
+    rw_ok[j] = (ok & 1u) << r_k[j];
+    rw_acc[j] = (float4)(acc[0].s0, acc[1].s0, acc[2].s0, acc[3].s0);
 }
 """
 
 
 def test_bilinear_form_is_the_tent_sum_kernel(gpu):
-    """gather.cl's reconstruct4 (tent weights, separable eq. 19, one bilinear fetch per buffer) gives
+    """gather.cl's reconstruct8 (tent weights, separable eq. 19, one bilinear fetch per buffer) gives
     w_k b(⌊p_k⌋ + o_k) equal to the reference's 16-tap sum and w_k to 1e-6 (float32), for each buffer's φ_k,
     o_k = 1 and w_k = 0 included; a zero-weight tent fails, every other one passes (depths all 1)."""
     defines = dict(FRAME_LAYOUT)

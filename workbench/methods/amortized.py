@@ -124,7 +124,7 @@ class AmortizedSupersampling(Method):
             n_prev.fill(0)
 
         k_gather = g.kernel("amortized/gather.cl", "gather", defines)
-        g.run("gather", k_gather, (w, h), surf_c.p_obj, surf_c.n_obj, surf_q.p_obj, surf_q.n_obj, sample, frames,
+        g.run("gather", k_gather, (-(-w // 8), h), surf_c.p_obj, surf_c.n_obj, surf_q.p_obj, surf_q.n_obj, sample, frames,
               lanes, self.buffers, n_prev, np.int32(w), np.int32(h), np.int32(i), np.float32(self.params["depth_tol"]),
               np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail, self.aux, self.ring, np.int32(t % K))
 
