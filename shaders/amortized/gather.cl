@@ -197,16 +197,6 @@ FM_INLINE float3 g_affine3(__global const float4* m, float3 p) {
 FM_INLINE float3 g_linear3(__global const float4* m, float3 v) {
     return (float3)(g_dot3(m[0].xyz, v), g_dot3(m[1].xyz, v), g_dot3(m[2].xyz, v));
 }
-FM_INLINE float3 g_world_to_screen(__global const float4* fr, float3 p_world) {
-    float3 pc = g_affine3(fr + FR_CAM, p_world);
-    float4 k = fr[FR_INTR];
-    float z = pc.z;
-    float inv_z = (fm_abs(z) > 1e-20f) ? 1.0f / z : 0.0f;
-    return (float3)(k.x * pc.x * inv_z + k.z, k.y * pc.y * inv_z + k.w, z);
-}
-FM_INLINE float3 g_reproject(__global const float4* fr_prev, int o, float3 p_obj) {
-    return g_world_to_screen(fr_prev, g_affine3(fr_prev + FR_OBJ + FR_OBJ_STRIDE * o, p_obj));
-}
 FM_INLINE void g_surface_tangents(__global const float4* fr_now, int o, float3 p_obj, float3 n_obj,
                                   float2 px_now, float3* t_x, float3* t_y) {
     float3 pw = g_affine3(fr_now + FR_OBJ + FR_OBJ_STRIDE * o, p_obj);
