@@ -37,35 +37,29 @@ def world_to_screen(scene, t: float, p_world: np.ndarray, width: int, height: in
 
 def object_to_world(scene, t: float, obj: np.ndarray, p_obj: np.ndarray) -> np.ndarray:
     """World positions at frame t of object-space points p_obj (N, 3) of objects obj (N,)."""
-    obj = np.asarray(obj, np.int64)
-    p = np.asarray(p_obj, np.float64)
-    out = np.empty_like(p)
-    for o in np.unique(obj):
-        sel = obj == o
-        out[sel] = _affine(scene.object_to_world(int(o), t), p[sel])
-    return out
+    return _per_object(obj, p_obj, lambda o, x: _affine(scene.object_to_world(o, t), x))
 
 
 def world_to_object(scene, t: float, obj: np.ndarray, p_world: np.ndarray) -> np.ndarray:
-    obj = np.asarray(obj, np.int64)
-    p = np.asarray(p_world, np.float64)
-    out = np.empty_like(p)
-    for o in np.unique(obj):
-        sel = obj == o
-        out[sel] = _affine(np.linalg.inv(scene.object_to_world(int(o), t)), p[sel])
-    return out
+    return _per_object(obj, p_world, lambda o, x: _affine(np.linalg.inv(scene.object_to_world(o, t)), x))
 
 
 def normal_to_world(scene, t: float, obj: np.ndarray, n_obj: np.ndarray) -> np.ndarray:
     """Unit world normals: the inverse transpose of the object's linear part."""
+    # (inv^T n)^T = n^T inv
+    out = _per_object(obj, n_obj, lambda o, x: x @ np.linalg.inv(scene.object_to_world(o, t))[:3, :3])
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def _per_object(obj: np.ndarray, x: np.ndarray, fn) -> np.ndarray:
+    """Apply fn(object index, rows of x on that object) object by object."""
     obj = np.asarray(obj, np.int64)
-    n = np.asarray(n_obj, np.float64)
-    out = np.empty_like(n)
+    x = np.asarray(x, np.float64)
+    out = np.empty_like(x)
     for o in np.unique(obj):
         sel = obj == o
-        inv = np.linalg.inv(scene.object_to_world(int(o), t))[:3, :3]
-        out[sel] = n[sel] @ inv  # (inv^T n)^T = n^T inv
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
+        out[sel] = fn(int(o), x[sel])
+    return out
 
 
 def in_frustum(s: np.ndarray, width: int, height: int) -> np.ndarray:
