@@ -6,8 +6,10 @@ cd "$(dirname "$0")/.."
 
 # Open3D (open3d-cpu) links libusb-1.0, libEGL, libGL, libX11; VTK renders offscreen through
 # EGL on Mesa's llvmpipe (libegl-mesa0, libgl1-mesa-dri) when there is no display.
-# xvfb: the tests open a real window on a virtual X display.
-PKGS="libusb-1.0-0 libegl1 libgl1 libx11-6 libegl-mesa0 libgl1-mesa-dri xvfb"
+# xvfb: the tests open a real window on a virtual X display; Qt's xcb platform plugin (the GUI's
+# shell, PySide6) needs libxcb-cursor0, libxcb-icccm4, libxcb-keysyms1 and libxkbcommon-x11-0.
+PKGS="libusb-1.0-0 libegl1 libgl1 libx11-6 libegl-mesa0 libgl1-mesa-dri xvfb
+      libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libxkbcommon-x11-0"
 missing=""
 for p in $PKGS; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

@@ -37,15 +37,15 @@ def _cells(img: np.ndarray, names: list[str]) -> dict[str, np.ndarray]:
 
 def test_screenshot_layout(shot):
     """Every view of the grid is drawn: method images non-blank and distinct, maps and plot present."""
-    from workbench.gui.model import WorkbenchModel
+    from workbench.gui.model import view_names
 
-    names = WorkbenchModel.view_names(type("S", (), {"session": sessions.load(BRICK_PAN)})())
+    names = view_names(sessions.load(BRICK_PAN).methods)
     rows = -(-len(names) // 4)
     assert shot.shape[:2] == (rows * (H + 18), 4 * W)
     cells = _cells(shot, names)
-    for name in ("noaa", "jittered", "ss4", "amortized", "groundtruth", "psnr"):
+    for name in ("noaa", "jittered", "stratified", "amortized", "groundtruth", "psnr"):
         assert cells[name].std() > 0.02, f"{name} view is blank"
-    assert np.abs(cells["noaa"] - cells["ss4"]).mean() > 0.01, "noaa and ss4 views are the same"
+    assert np.abs(cells["noaa"] - cells["stratified"]).mean() > 0.01, "noaa and ss4 views are the same"
     # The eval map after start-up is all single evaluations: white.
     assert cells["amortized eval"].mean() > 0.95
     # Labels are drawn in the strip above each view (white text on the dark background).
@@ -97,12 +97,43 @@ def test_real_window_under_xvfb(tmp_path, shot):
         assert not bad, bad
         img = matplotlib.image.imread(out)[..., :3]
         assert img.shape == shot.shape
-        from workbench.gui.model import WorkbenchModel
+        from workbench.gui.model import view_names
 
-        names = WorkbenchModel.view_names(type("S", (), {"session": sessions.load(BRICK_PAN)})())
+        names = view_names(sessions.load(BRICK_PAN).methods)
         got, want = _cells(img, names), _cells(shot, names)
         for name in names:
             assert np.array_equal(got[name], want[name]), name
     finally:
         xvfb.terminate()
         xvfb.wait(timeout=10)
+
+
+def test_psnr_plot_points_equal_run_metrics():
+    """The live plot's points are the PSNRs `workbench run` reports for the same frames."""
+    from workbench.gui.model import WorkbenchModel
+    from workbench.run import run
+
+    s = sessions.load(BRICK_PAN)
+    s.size, s.gt_samples, s.frames, s.quality_every = (W, H), 8, 9, 4
+    s.methods = ["noaa", "jittered", "ss2", "amortized"]
+    m = WorkbenchModel(s)
+    m.render_to(s.start + s.frames - 1)
+    result = run(s, progress=False)
+    want = {(r.method, r.frame): r.psnr for r in result.rows if r.psnr is not None}
+    got = {(k, t): p for k, series in m.psnr.items() for t, p in series.items()}
+    assert set(got) == set(want) and len(want) == 4 * 3
+    for k in want:
+        assert got[k] == want[k], k
+
+
+def test_scalar_bars_and_map_views():
+    """Map views of a method come from its MAPS; each gets a scalar bar over the range it is drawn in."""
+    from workbench.gui.app import scalar_bars
+    from workbench.gui.model import view_names
+
+    names = view_names(["noaa", "ss2", "ss4", "amortized"])
+    assert names[:3] == ["noaa", "stratified", "amortized"]
+    assert [n for n in names if n.startswith("amortized ")] == ["amortized eval", "amortized N", "amortized alpha",
+                                                                 "amortized fail"]
+    bars = scalar_bars(names)
+    assert bars["amortized N"][:2] == (0, 255) and bars["amortized eval"][2] == "eval" and "noaa" not in bars

@@ -15,7 +15,7 @@ from workbench.errors import WorkbenchError
 from workbench.run import run
 
 SESSION_FILES = sorted(SESSIONS.glob("*.toml"))
-ALL_METHODS = ["noaa", "jittered", "ss2", "ss3", "ss4", "amortized"]
+ALL_METHODS = ["noaa", "jittered", "ss2", "ss3", "ss4", "amortized", "taa"]
 
 
 def test_sessions_found():

@@ -118,11 +118,27 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    """Headless replay: the same summary.json, frames.csv and PNGs as `run`, from the recording alone."""
+    """A recording in the GUI (stepping through its frames), or with --out headless: the same
+    summary.json, frames.csv and PNGs as `run`, from the recording alone."""
     from workbench import report
     from workbench.recording import Recording, replay_result
 
-    result = replay_result(Recording(args.recording))
+    rec = Recording(args.recording)
+    if args.out is None:
+        if args.screenshot and not args.window:
+            from workbench.gui.app import WorkbenchApp
+            from workbench.gui.sources import RecordingSource
+            from workbench.recording import replay_session
+
+            app = WorkbenchApp(replay_session(rec), source=RecordingSource(rec))
+            app.screenshot(Path(args.screenshot), args.frame if args.frame is not None else rec.start)
+            print(f"wrote {args.screenshot}")
+            return 0
+        _need_display()
+        from workbench.gui.window import run_replay_window
+
+        return run_replay_window(rec, Path(args.screenshot) if args.screenshot else None, args.frame)
+    result = replay_result(rec)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise WorkbenchError("exists and is not a folder", field="--out")
@@ -132,6 +148,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _need_display() -> None:
+    import os
+
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        raise WorkbenchError("no display for the window (set DISPLAY, run under xvfb-run, or use --screenshot "
+                             "for a headless picture)", field="DISPLAY")
+
+
 def cmd_gui(args: argparse.Namespace) -> int:
     from workbench import session as sessions
 
@@ -139,15 +163,21 @@ def cmd_gui(args: argparse.Namespace) -> int:
     _apply_overrides(s, args)
     if args.frame is not None and not s.start <= args.frame < s.start + s.frames:
         raise WorkbenchError(f"frame {args.frame} is outside {s.start}..{s.start + s.frames - 1}", field="--frame")
-    from workbench.gui.app import WorkbenchApp
+    if args.screenshot and not args.window:
+        from workbench.gui.app import WorkbenchApp
 
-    app = WorkbenchApp(s, offscreen=bool(args.screenshot) and not args.window)
-    if args.screenshot:
+        app = WorkbenchApp(s, offscreen=True)
         app.screenshot(Path(args.screenshot), args.frame if args.frame is not None else s.start)
         print(f"wrote {args.screenshot}")
         return 0
-    app.run_interactive()
-    return 0
+    _need_display()
+    from workbench.gui.window import run_window
+
+    rc = run_window(s, Path(args.screenshot) if args.screenshot else None, args.frame)
+    if args.screenshot:
+        print(f"wrote {args.screenshot}")
+    return rc
+
 
 
 def cmd_precompute_alpha(args: argparse.Namespace) -> int:
@@ -177,19 +207,23 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--verify", help="re-render and compare with this recording (bit for bit on its device)")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
-    gui = sub.add_parser("gui", help="the desktop workbench (VTK); --screenshot renders it offscreen")
+    gui = sub.add_parser("gui", help="the desktop workbench (VTK in Qt); --screenshot renders it offscreen")
     gui.add_argument("target", help="session or scene file")
     gui.add_argument("--screenshot", help="write the window at --frame to this PNG and exit (no display needed)")
     gui.add_argument("--frame", type=int)
-    gui.add_argument("--window", action="store_true", help="with --screenshot: draw in a real window (e.g. under Xvfb)")
+    gui.add_argument("--window", action="store_true",
+                     help="with --screenshot: open the real window (e.g. under Xvfb), render, write, close")
     gui.add_argument("--size")
     gui.add_argument("--frames", type=int)
     gui.add_argument("--methods")
     gui.add_argument("--gt-samples", type=int)
     gui.set_defaults(func=cmd_gui)
-    p = sub.add_parser("replay", help="replay a recording headless: the same reports as run, nothing re-rendered")
+    p = sub.add_parser("replay", help="step through a recording in the GUI; --out: headless, the same reports as run")
     p.add_argument("recording")
-    p.add_argument("--out", default="out/replay")
+    p.add_argument("--out", help="headless: write summary.json, frames.csv and the PNGs here (nothing re-rendered)")
+    p.add_argument("--screenshot", help="write the replay's views at --frame to this PNG and exit")
+    p.add_argument("--frame", type=int)
+    p.add_argument("--window", action="store_true", help="with --screenshot: in the real window")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_replay)
     b = sub.add_parser("bench", help="every method on the same frames of several sessions: cost and quality table")

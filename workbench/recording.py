@@ -168,18 +168,12 @@ def verify(recording: Recording, colors: dict[str, dict[int, np.ndarray]], devic
 def replay_result(rec: Recording) -> Any:
     """The run a recording holds, as a `workbench.run.RunResult` (for the same reports as `run`)."""
     from workbench.run import FrameRow, RunResult
-    from workbench.session import Session
 
     a = rec.attrs
     if not rec.complete:
         raise WorkbenchError(f"recording is incomplete (stopped at {rec.stopped_at()}); replay needs every frame",
                              file=rec.path)
-    w, h = a["size"]
-    head = a["session"].get("session", {})
-    s = Session(scene=_ReplayScene(a.get("scene", rec.path.stem)), size=(w, h), start=rec.start, frames=a["frames"],
-                methods=list(rec.methods), params=a["session"].get("params", {}),
-                quality_every=head.get("quality_every", 1), quality_start=head.get("quality_start"),
-                gt_samples=head.get("gt_samples", 256))
+    s = replay_session(rec)
     rows = []
     for m in rec.methods:
         for t in range(rec.start, rec.start + a["frames"]):
@@ -192,6 +186,19 @@ def replay_result(rec: Recording) -> Any:
     showcase["groundtruth"] = np.asarray(rec.root["groundtruth/color"][showcase_t - rec.start])
     return RunResult(s, a["device"], rows, {m: int(a["state_bytes"][m]) for m in rec.methods}, qf, showcase,
                      showcase_t, None, {m: rec.maps(m, showcase_t) for m in rec.methods})
+
+
+def replay_session(rec: Recording) -> Any:
+    """The session a recording was made from, as far as reports and the GUI need it (no scene is loaded)."""
+    from workbench.session import Session
+
+    a = rec.attrs
+    w, h = a["size"]
+    head = a["session"].get("session", {})
+    return Session(scene=_ReplayScene(a.get("scene", rec.path.stem)), size=(w, h), start=rec.start,
+                   frames=a["frames"], methods=list(rec.methods), params=a["session"].get("params", {}),
+                   quality_every=head.get("quality_every", 1), quality_start=head.get("quality_start"),
+                   gt_samples=head.get("gt_samples", 256), name=head.get("name"), source=rec.path)
 
 
 class _ReplayScene:

@@ -1,70 +1,65 @@
-"""`workbench gui`: the model's frames in the VTK views; headless screenshots for scripts and CI.
+"""`workbench gui`: the Qt window (workbench/gui/window.py) or, headless, the same views offscreen.
 
-Keys (interactive window): space play/pause, Right step forward, Left step back, d ground truth /
-difference, h help, q quit.
+Headless (`--screenshot` without `--window`): VTK draws the views through EGL with no display
+(Qt's offscreen platform cannot draw VTK widgets, ../shared/PLATFORM.md), every frame rendered in
+this process; the PNG is the grid of views the window shows.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from workbench.gui.model import WorkbenchModel
+from workbench.gui.model import MAP_COLORMAPS, MAP_RANGES, MAP_VIEWS, WorkbenchModel
 from workbench.gui.views import FrameViews
 from workbench.session import Session
 
-HELP = "space play/pause   Right/Left step   d ground truth/difference   h help   q quit"
+HELP = """Space      play / pause
+Right      step forward       Left   step back
+Home       first frame        End    last frame rendered
+D          ground truth / difference to it (x4)
+Z          zoom inset on / off (click a view to move it; it moves in every view)
++ / -      zoom inset magnification
+R          reset: every method starts over
+Ctrl+O     open a scene or session     Ctrl+S  save the settings as a session
+Ctrl+R     record the session (workbench run --record)
+H, F1      this help          Q, Ctrl+Q   quit"""
+
+
+def scalar_bars(names: list[str]) -> dict[str, tuple[float, float, str]]:
+    """Scalar bars for the map views, with the ranges and colour maps the model draws them in."""
+    out = {}
+    for name in names:
+        kind = name.rsplit(" ", 1)[-1]
+        if " " in name and kind in MAP_VIEWS:
+            lo, hi = MAP_RANGES[kind]
+            out[name] = (lo, hi, "eval" if kind == "eval" else MAP_COLORMAPS[kind])
+    return out
+
+
+def make_views(model: WorkbenchModel, offscreen: bool, window=None) -> FrameViews:
+    names = model.view_names()
+    w, h = model.session.size
+    return FrameViews(names, w, h, offscreen=offscreen, scalar_bars=scalar_bars(names), window=window)
 
 
 class WorkbenchApp:
-    def __init__(self, session: Session, offscreen: bool) -> None:
-        self.model = WorkbenchModel(session)
-        w, h = session.size
-        self.views = FrameViews(self.model.view_names(), w, h, offscreen=offscreen)
+    """The views offscreen, frames rendered in this process (scripts, CI, `--screenshot`)."""
+
+    def __init__(self, session: Session, offscreen: bool = True, source=None) -> None:
+        self.model = WorkbenchModel(session, source)
+        self.views = make_views(self.model, offscreen)
         self.frame = session.start
-        self.playing = False
         self.difference = False
 
     def show(self, t: int) -> None:
-        t = max(self.model.session.start, min(t, self.model.session.start + self.model.session.frames - 1))
+        s = self.model.session
+        t = max(s.start, min(t, s.start + s.frames - 1))
         self.model.render_to(t)
         self.frame = t
         self.views.show(self.model.images(t, self.difference))
 
     def screenshot(self, path: Path, frame: int) -> None:
-        self.model.groundtruth(frame)  # a screenshot shows the ground truth of its frame
+        if hasattr(self.model.source, "groundtruth"):
+            self.model.groundtruth(frame)  # a screenshot shows the ground truth of its frame
         self.show(frame)
         self.views.screenshot(path)
-
-    def run_interactive(self) -> None:
-        from vtkmodules.vtkRenderingCore import vtkRenderWindowInteractor
-
-        iren = vtkRenderWindowInteractor()
-        iren.SetRenderWindow(self.views.window)
-        iren.Initialize()
-
-        def on_key(obj, _event):
-            key = obj.GetKeySym()
-            if key == "space":
-                self.playing = not self.playing
-            elif key == "Right":
-                self.show(self.frame + 1)
-            elif key == "Left":
-                self.show(self.frame - 1)
-            elif key == "d":
-                self.difference = not self.difference
-                self.show(self.frame)
-            elif key == "h":
-                print(HELP)
-            elif key in ("q", "Escape"):
-                iren.TerminateApp()
-
-        def on_timer(_obj, _event):
-            if self.playing:
-                self.show(self.frame + 1)
-
-        iren.AddObserver("KeyPressEvent", on_key)
-        iren.AddObserver("TimerEvent", on_timer)
-        iren.CreateRepeatingTimer(100)
-        self.show(self.frame)
-        print(HELP)
-        iren.Start()

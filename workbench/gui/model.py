@@ -1,98 +1,220 @@
 """The workbench's model: one session's methods, their outputs frame by frame, and the ground truth.
 
-Knows nothing of VTK: views ask it for images and labels by name. Methods are driven only through
-the Method interface, and a method's extra maps appear under "<method> <map>" names.
+Knows nothing of VTK or Qt: views ask it for images and labels by name, controls call its setters.
+Frames come from a source (workbench/gui/sources.py: this process, render processes, or a
+recording); methods are driven only through the Method interface, and a method's extra maps
+(`Method.MAPS`) appear under "<method> <map>" names. The session's stratified methods share one
+view, "stratified", whose n is chosen in the UI.
 """
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import numpy as np
 
 from workbench import metrics
-from workbench.groundtruth import GroundTruth
-from workbench.methods import FrameOutput, make_method
-from workbench.render import Renderer
+from workbench.methods import FrameOutput, method_class
+from workbench.run import quality_frames
 from workbench.session import Session
 
-MAP_NAMES = ("eval", "N", "alpha", "fail")  # shown for methods that output them (amortized)
+MAP_VIEWS = ("eval", "N", "alpha", "fail")  # the maps shown as views, for methods that output them
+MAP_RANGES = {"eval": (1, 5), "N": (0, 255), "alpha": (0, 1), "fail": (0, 15)}
+MAP_COLORMAPS = {"N": "viridis", "alpha": "plasma", "fail": "magma"}
+STRATIFIED = "stratified"
+
+
+def _is_ss(key: str) -> bool:
+    return re.fullmatch(r"ss\d+", key) is not None
+
+
+def method_slots(methods: list[str]) -> list[str]:
+    """The session's methods as views: every ssN folded into one "stratified" view where the first was."""
+    slots: list[str] = []
+    for k in methods:
+        k = STRATIFIED if _is_ss(k) else k
+        if k not in slots:
+            slots.append(k)
+    return slots
+
+
+def view_names(methods: list[str]) -> list[str]:
+    names = method_slots(methods) + ["groundtruth"]
+    for k in methods:
+        if not _is_ss(k):
+            cls = method_class(k)[0]
+            names += [f"{k} {m}" for m in MAP_VIEWS if m in cls.MAPS]
+    return names + ["psnr"]
 
 
 class WorkbenchModel:
-    def __init__(self, session: Session) -> None:
+    def __init__(self, session: Session, source: Any = None, stratified_choices: list[int] | None = None) -> None:
+        from workbench.gui.sources import LocalSource
+
         self.session = session
-        w, h = session.size
-        self.renderer = Renderer(session.scene, w, h)
-        self.gt = GroundTruth(self.renderer, samples=session.gt_samples, seed=session.seed)
-        self.reset_methods()
+        self.gt_frames = quality_frames(session)  # measured: PSNR points on these frames, as `workbench run`
+        self.measured = set(self.gt_frames)
+        self.source = source if source is not None else LocalSource(session, self.gt_frames)
+        ss = [int(k[2:]) for k in session.methods if _is_ss(k)]
+        self.stratified_choices = stratified_choices or ([2, 3, 4, *ss] if ss else [])
+        self.stratified_choices = sorted(set(self.stratified_choices))
+        self.stratified_n = max(ss) if ss else None
+        self.gen: dict[str, int] = {}
+        self.outputs: dict[str, dict[int, FrameOutput]] = {}
+        self.gt: dict[int, np.ndarray] = {}
+        self.psnr: dict[str, dict[int, float]] = {}
+        self.errors: list[str] = []
+        self._wanted: set[int] = set()
+        self.target = session.start
+        for k in self.keys:
+            self._start(k)
 
-    def reset_methods(self) -> None:
-        s = self.session
-        self.methods = {k: make_method(k, self.renderer, s.params.get(k), seed=s.seed) for k in s.methods}
-        self.outputs: dict[int, dict[str, FrameOutput]] = {}
-        self.psnr: dict[str, dict[int, float]] = {k: {} for k in s.methods}
-        self._gt: dict[int, np.ndarray] = {}
-
-    def set_params(self, key: str, **params: Any) -> None:
-        """Change a method's parameters; its history restarts so every frame shows the new setting."""
-        s = self.session
-        s.params.setdefault(key, {}).update(params)
-        self.reset_methods()
+    # {{{ methods and parameters
 
     @property
-    def last_frame(self) -> int:
-        return max(self.outputs) if self.outputs else self.session.start - 1
+    def keys(self) -> list[str]:
+        """The method keys shown, in view order."""
+        return [f"ss{self.stratified_n}" if s == STRATIFIED else s for s in method_slots(self.session.methods)]
 
-    def groundtruth(self, t: int) -> np.ndarray:
-        if t not in self._gt:
-            self._gt[t] = self.gt.render(t)
-        return self._gt[t]
+    def key_of(self, view: str) -> str:
+        return f"ss{self.stratified_n}" if view == STRATIFIED else view
+
+    def _start(self, key: str) -> None:
+        self.gen[key] = self.gen.get(key, 0) + 1
+        self.outputs[key] = {}
+        self.psnr[key] = {}
+        self.source.set_method(key, self.session.params.get(key, {}), self.gen[key])
+        self.source.request(self.target)
+
+    def params(self, key: str) -> dict[str, Any]:
+        cls, fixed = method_class(key)
+        p = cls.check_params({k: v for k, v in self.session.params.get(key, {}).items()})
+        return {k: v for k, v in p.items() if k not in fixed}
+
+    def set_params(self, key: str, **params: Any) -> None:
+        """Change a method's parameters (checked like a session's); its history restarts so every
+        frame shows the new setting, and the session remembers them (File > Save session)."""
+        cls, _ = method_class(key)
+        merged = dict(self.session.params.get(key, {}))
+        merged.update(params)
+        cls.check_params(merged)
+        self.session.params[key] = merged
+        self._start(key)
+
+    def set_stratified(self, n: int) -> None:
+        """Show ssN for this n in the stratified view (replaces the previous n)."""
+        if n == self.stratified_n or self.stratified_n is None:
+            return
+        if n not in self.stratified_choices:
+            raise ValueError(f"stratified n must be one of {self.stratified_choices}")
+        old = f"ss{self.stratified_n}"
+        self.source.drop_method(old)
+        self.outputs.pop(old, None)
+        self.psnr.pop(old, None)
+        self.stratified_n = n
+        self._start(f"ss{n}")
+
+    def reset(self) -> None:
+        """Every method starts over (history, outputs and plot); ground truth is kept."""
+        for k in self.keys:
+            self._start(k)
+
+    # }}}
+
+    # {{{ frames
+
+    def request(self, t: int) -> None:
+        self.target = max(self.target, t)
+        self.source.request(self.target)
+
+    def poll(self) -> bool:
+        """Take what the source has finished; True if anything new arrived."""
+        msgs = self.source.poll()
+        for msg in msgs:
+            if msg[0] == "frame":
+                _, gen, key, t, out = msg
+                if self.gen.get(key) != gen:
+                    continue  # rendered with parameters that have since changed
+                self.outputs[key][t] = out
+                if t in self.gt and t in self.measured:
+                    self.psnr[key][t] = metrics.psnr(self.gt[t], out.color)
+            elif msg[0] == "gt":
+                _, t, img = msg
+                self.gt[t] = img
+                for key in self.keys:
+                    if t in self.measured and t in self.outputs.get(key, {}):
+                        self.psnr[key][t] = metrics.psnr(img, self.outputs[key][t].color)
+            elif msg[0] == "error":
+                self.errors.append(msg[1])
+        return bool(msgs)
+
+    def ready(self, t: int) -> bool:
+        return all(t in self.outputs.get(k, {}) for k in self.keys)
 
     def render_to(self, t: int, with_groundtruth: bool = True) -> None:
-        """Render every method up to frame t (temporal methods need every frame before it)."""
-        while self.last_frame < t:
-            f = self.last_frame + 1
-            self.outputs[f] = {k: m.render(f) for k, m in self.methods.items()}
-            if with_groundtruth and (f - self.session.start) % self.session.quality_every == 0:
-                ref = self.groundtruth(f)
-                for k, out in self.outputs[f].items():
-                    self.psnr[k][f] = metrics.psnr(ref, out.color)
+        """Synchronously (a LocalSource): every method up to t, and the ground truth of the
+        quality frames up to t."""
+        self.source.with_groundtruth = with_groundtruth
+        self.request(t)
+        self.poll()
+        if self.errors:
+            raise RuntimeError(self.errors[-1])
+
+    def want_groundtruth(self, t: int) -> None:
+        if t not in self.gt and t not in self._wanted and hasattr(self.source, "want_groundtruth"):
+            self._wanted.add(t)
+            self.source.want_groundtruth(t)
+
+    def groundtruth(self, t: int) -> np.ndarray:
+        if t not in self.gt:
+            self.gt[t] = self.source.groundtruth(t)
+        return self.gt[t]
+
+    @property
+    def last(self) -> int:
+        return self.session.start + self.session.frames - 1
+
+    def close(self) -> None:
+        self.source.close()
+
+    # }}}
+
+    # {{{ what the views show
 
     def view_names(self) -> list[str]:
-        names = list(self.session.methods) + ["groundtruth"]
-        for k in self.session.methods:
-            if k == "amortized":
-                names += [f"{k} {m}" for m in MAP_NAMES]
-        return names + ["psnr"]
+        return view_names(self.session.methods)
 
     def images(self, t: int, difference: bool = False) -> dict[str, tuple[np.ndarray | None, str]]:
         """name -> (image or None while computing, label) for frame t."""
         from workbench.gui.views import colormap_rgb, eval_map_rgb
 
-        outs = self.outputs.get(t, {})
-        ref = self._gt.get(t)
+        ref = self.gt.get(t)
         res: dict[str, tuple[np.ndarray | None, str]] = {}
-        for k in self.session.methods:
-            o = outs.get(k)
+        for view in method_slots(self.session.methods):
+            k = self.key_of(view)
+            o = self.outputs.get(k, {}).get(t)
+            maps = [f"{k} {m}" for m in MAP_VIEWS if m in method_class(k)[0].MAPS]
             if o is None:
-                res[k] = (None, k)
+                res[view] = (None, k)
+                for name in maps:
+                    res[name] = (None, name)
                 continue
             img = o.color if not difference or ref is None else np.clip(0.5 + 4 * (o.color - ref), 0, 1)
-            res[k] = (img, f"{k}  {o.ms_total:.0f} ms  {float(o.evals.mean()):.2f} evals/px")
-            for name in MAP_NAMES:
+            res[view] = (img, f"{k}  {o.ms_total:.0f} ms  {float(o.evals.mean()):.2f} evals/px")
+            for name in MAP_VIEWS:
                 if name in o.maps:
                     m = o.maps[name]
+                    lo, hi = MAP_RANGES[name]
                     if name == "eval":
                         rgb = eval_map_rgb(m)
-                    elif name == "N":
-                        rgb = colormap_rgb(m, 0, 255)
-                    elif name == "fail":
-                        rgb = colormap_rgb(m.astype(np.float32), 0, 15, "magma")
                     else:
-                        rgb = colormap_rgb(m, 0, 1, "plasma")
+                        rgb = colormap_rgb(m.astype(np.float32), lo, hi, MAP_COLORMAPS[name])
                     res[f"{k} {name}"] = (rgb, f"{k} {name}  [{float(m.min()):.3g}, {float(m.max()):.3g}]")
-        res["groundtruth"] = (ref, f"ground truth ({self.session.gt_samples} spp)" + (" / difference x4" if difference else ""))
+        gt_label = f"ground truth ({self.session.gt_samples} spp)" + (" / difference x4" if difference else "")
+        res["groundtruth"] = (ref, gt_label if ref is not None else "ground truth")
+        if ref is None and t not in self.measured and not hasattr(self.source, "want_groundtruth"):
+            res["groundtruth"] = (None, f"ground truth: frame {t} not measured")
         res["psnr"] = (self.psnr_plot(t), "PSNR per frame (dB)")
         return res
 
@@ -106,16 +228,20 @@ class WorkbenchModel:
         w, h = self.session.size
         fig = plt.figure(figsize=(w / 100, h / 100), dpi=100)
         ax = fig.add_axes((0.14, 0.16, 0.82, 0.78))
-        for k, series in self.psnr.items():
+        for k in self.keys:
+            series = self.psnr.get(k, {})
             if series:
                 xs = sorted(series)
                 ax.plot(xs, [series[x] for x in xs], marker=".", label=k, lw=1)
         ax.axvline(t, color="red", lw=1)
+        ax.set_xlim(self.session.start - 0.5, self.last + 0.5)
         ax.tick_params(labelsize=6)
-        if any(self.psnr.values()):
+        if any(self.psnr.get(k) for k in self.keys):
             ax.legend(fontsize=5, loc="lower right")
         ax.grid(alpha=0.3)
         fig.canvas.draw()
         img = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(np.float32) / 255.0
         plt.close(fig)
         return img[:h, :w]
+
+    # }}}

@@ -11,12 +11,14 @@ from workbench.methods.base import FrameOutput, Method, Param
 from workbench.methods.jittered import JitteredReprojection
 from workbench.methods.noaa import NoAA
 from workbench.methods.stratified import Stratified
+from workbench.methods.taa import TemporalAA
 from workbench.render import Renderer
 
 METHODS: dict[str, type[Method]] = {
     "noaa": NoAA,
     "jittered": JitteredReprojection,
     "amortized": AmortizedSupersampling,
+    "taa": TemporalAA,
 }
 DEFAULT_METHODS = ["noaa", "jittered", "ss2", "ss3", "ss4"]
 

@@ -44,6 +44,7 @@ _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.int32)
 
 class AmortizedSupersampling(Method):
     key = "amortized"
+    MAPS = ("eval", "N", "alpha", "fail", "residual")
     PARAMS = {
         "tau_b": Param(0.2, "blur threshold on sigma^2 + mu^2 (px^2), §5.2", lo=0.0, hi=10.0),
         "tau_e": Param(0.02, "residual threshold, §6.2", lo=0.0, hi=1.0),

@@ -44,6 +44,8 @@ class Method(ABC):
 
     key: ClassVar[str]
     PARAMS: ClassVar[dict[str, Param]] = {}
+    MAPS: ClassVar[tuple[str, ...]] = ()  # names of the maps in FrameOutput.maps (views are made for them)
+    TEMPORAL: ClassVar[bool] = True  # False: a frame depends on no earlier frame (renders in any order)
 
     def __init__(self, renderer: Renderer, seed: int = 0, **params: Any) -> None:
         self.r = renderer

@@ -9,6 +9,7 @@ from workbench.methods.base import Method
 
 class NoAA(Method):
     key = "noaa"
+    TEMPORAL = False
 
     def _render(self, t: int):
         _, color = self.r.sample(t, self.r.pixel_centers())

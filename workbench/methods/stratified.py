@@ -17,6 +17,7 @@ def stratified_offsets(n: int, u: np.ndarray) -> np.ndarray:
 
 class Stratified(Method):
     key = "ss"
+    TEMPORAL = False
     PARAMS = {"n": Param(4, "strata per axis (n×n samples per pixel)", lo=1, hi=16)}
 
     def _render(self, t: int):

@@ -1,0 +1,392 @@
+"""The desktop workbench window: the VTK views inside a Qt shell with the controls (SPEC §8).
+
+Model (workbench/gui/model.py), views (views.py) and controls (controls.py) are apart: the window
+wires them. Frames render in child processes (sources.RenderProcesses) and a 30 ms timer takes
+what has arrived, so the UI never waits on a render; a view whose frame is still computing says so.
+Closing the window stops the render processes, mid-frame or not.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import vtkmodules.qt
+
+vtkmodules.qt.PyQtImpl = "PySide6"  # before QVTKRenderWindowInteractor is imported
+
+from PySide6 import QtCore, QtGui, QtWidgets  # noqa: E402
+from vtkmodules.qt.QVTKRenderWindowInteractor import QVTKRenderWindowInteractor  # noqa: E402
+from vtkmodules.vtkInteractionStyle import vtkInteractorStyleUser  # noqa: E402
+from vtkmodules.vtkRenderingCore import vtkRenderWindow  # noqa: E402
+
+from workbench.errors import WorkbenchError  # noqa: E402
+from workbench.gui.app import HELP, make_views  # noqa: E402
+from workbench.gui.controls import ParamPanel, Transport  # noqa: E402
+from workbench.gui.model import WorkbenchModel  # noqa: E402
+from workbench.session import Session  # noqa: E402
+
+POLL_MS = 30
+PLAY_MS = 100  # at most 10 frames per second while playing, fewer when rendering is slower
+
+
+def qt_app() -> QtWidgets.QApplication:
+    return QtWidgets.QApplication.instance() or QtWidgets.QApplication(["workbench"])
+
+
+class WorkbenchWindow(QtWidgets.QMainWindow):
+    def __init__(self, session: Session, source: Any = None, title: str | None = None,
+                 stratified_choices: list[int] | None = None, replay: bool = False) -> None:
+        super().__init__()
+        from workbench.gui.sources import RenderProcesses
+        from workbench.run import quality_frames
+
+        self.replay = replay
+        self.session = session
+        src = source if source is not None else RenderProcesses(session, quality_frames(session))
+        self.model = WorkbenchModel(session, src, stratified_choices=stratified_choices)
+        self.frame = session.start
+        self.playing = False
+        self.difference = False
+        self.recording: subprocess.Popen | None = None
+        self._dirty = True
+        self._shown: tuple | None = None
+        self.setWindowTitle(title or f"workbench: {session.name or (session.source or session.scene.name)}")
+
+        # The VTK views in a Qt widget, 1:1 pixels (fixed size: images are never resampled).
+        self.vtk_window = vtkRenderWindow()
+        self.vtk_widget = QVTKRenderWindowInteractor(self, rw=self.vtk_window)
+        self.views = make_views(self.model, offscreen=False, window=self.vtk_window)
+        self.vtk_widget.setFixedSize(*self.views.size)
+        iren = self.vtk_window.GetInteractor()
+        iren.SetInteractorStyle(vtkInteractorStyleUser())  # no camera moves: images stay pixel-exact
+        iren.AddObserver("LeftButtonPressEvent", self._on_click)
+        iren.AddObserver("MouseMoveEvent", self._on_drag)
+        self._dragging = False
+        iren.AddObserver("LeftButtonReleaseEvent", lambda *_: setattr(self, "_dragging", False))
+
+        self.transport = Transport(session.start, self.model.last, self.go, self.set_playing, self.reset)
+        central = QtWidgets.QWidget()
+        lay = QtWidgets.QVBoxLayout(central)
+        lay.setContentsMargins(0, 0, 0, 0)
+        lay.addWidget(self.vtk_widget)
+        lay.addWidget(self.transport)
+        self.setCentralWidget(central)
+        self.panel = ParamPanel(self.model.keys, self.model.params, self.set_param,
+                                (self.model.stratified_n, self.model.stratified_choices), self.set_stratified,
+                                editable=not replay)
+        dock = QtWidgets.QDockWidget("Parameters", self)
+        dock.setWidget(self.panel)
+        dock.setFeatures(QtWidgets.QDockWidget.NoDockWidgetFeatures)
+        self.addDockWidget(QtCore.Qt.RightDockWidgetArea, dock)
+        self._make_menus()
+        self.statusBar().showMessage("starting the render processes...")
+
+        self.timer = QtCore.QTimer(self)
+        self.timer.timeout.connect(self.tick)
+        self.timer.start(POLL_MS)
+        self.play_timer = QtCore.QElapsedTimer()
+        self.play_timer.start()
+        self.model.request(self.frame)
+
+    # {{{ menus and shortcuts
+
+    def _action(self, menu: QtWidgets.QMenu, text: str, keys: list[str], slot, checkable: bool = False):
+        a = QtGui.QAction(text, self)
+        a.setShortcuts([QtGui.QKeySequence(k) for k in keys])
+        a.setShortcutContext(QtCore.Qt.WindowShortcut)
+        a.setCheckable(checkable)
+        a.triggered.connect(slot)
+        menu.addAction(a)
+        self.addAction(a)  # shortcuts work while the VTK widget has the focus too
+        return a
+
+    def _make_menus(self) -> None:
+        bar = self.menuBar()
+        f = bar.addMenu("&File")
+        self.open_action = self._action(f, "Open scene or session...", ["Ctrl+O"], self.open_dialog)
+        self.save_action = self._action(f, "Save settings as session...", ["Ctrl+S"], self.save_dialog)
+        self.record_action = self._action(f, "Record session...", ["Ctrl+R"], self.record_dialog)
+        self.save_action.setEnabled(not self.replay)
+        self.record_action.setEnabled(not self.replay)
+        self.quit_action = self._action(f, "Quit", ["Q", "Ctrl+Q"], self.close)
+        p = bar.addMenu("&Playback")
+        self.play_action = self._action(p, "Play / pause", ["Space"], lambda: self.set_playing(not self.playing))
+        self.step_action = self._action(p, "Step forward", ["Right"], lambda: self.go(self.frame + 1))
+        self.back_action = self._action(p, "Step back", ["Left"], lambda: self.go(self.frame - 1))
+        self._action(p, "First frame", ["Home"], lambda: self.go(self.session.start))
+        self._action(p, "Last frame rendered", ["End"], self._go_last_ready)
+        self.reset_action = self._action(p, "Reset methods", ["R"], self.reset)
+        v = bar.addMenu("&View")
+        self.diff_action = self._action(v, "Difference to ground truth (x4)", ["D"], self.toggle_difference, True)
+        self.zoom_action = self._action(v, "Zoom inset", ["Z"], self.toggle_zoom, True)
+        self._action(v, "Zoom in", ["+", "="], lambda: self.set_zoom(magnification=self.views.zoom[3] * 2))
+        self._action(v, "Zoom out", ["-"], lambda: self.set_zoom(magnification=self.views.zoom[3] / 2))
+        h = bar.addMenu("&Help")
+        self.help_action = self._action(h, "Keyboard shortcuts", ["H", "F1"], self.show_help)
+
+    # }}}
+
+    # {{{ what the controls do
+
+    def go(self, t: int) -> None:
+        """Show frame t (clamped to the session); frames up to it are requested if not rendered."""
+        t = max(self.session.start, min(t, self.model.last))
+        self.frame = t
+        self.model.request(t)
+        self._dirty = True
+
+    def set_playing(self, playing: bool) -> None:
+        self.playing = bool(playing)
+        self.transport.show_playing(self.playing)
+        if self.playing and self.frame >= self.model.last:
+            self.go(self.session.start)
+
+    def reset(self) -> None:
+        self.model.reset()
+        self._dirty = True
+
+    def set_param(self, key: str, name: str, value: Any) -> None:
+        try:
+            self.model.set_params(key, **{name: value})
+        except WorkbenchError as exc:
+            self.statusBar().showMessage(str(exc))
+        self._dirty = True
+
+    def set_stratified(self, n: int) -> None:
+        self.model.set_stratified(n)
+        self._dirty = True
+
+    def toggle_difference(self) -> None:
+        self.difference = not self.difference
+        self.diff_action.setChecked(self.difference)
+        self._dirty = True
+
+    def toggle_zoom(self) -> None:
+        self.set_zoom(on=not self.views.zoom[0])
+
+    def set_zoom(self, on: bool | None = None, x: float | None = None, y: float | None = None,
+                 magnification: float | None = None) -> None:
+        """The linked zoom inset: the same region in every view."""
+        self.views.set_zoom(self.views.zoom[0] if on is None else on, x, y, magnification)
+        self.zoom_action.setChecked(self.views.zoom[0])
+        self._render()
+
+    def _on_click(self, iren, _event) -> None:
+        hit = self.views.pick(*iren.GetEventPosition())
+        if hit is not None:
+            self._dragging = True
+            self.set_zoom(on=True, x=hit[1], y=hit[2])
+
+    def _on_drag(self, iren, _event) -> None:
+        if self._dragging:
+            hit = self.views.pick(*iren.GetEventPosition())
+            if hit is not None:
+                self.set_zoom(x=hit[1], y=hit[2])
+
+    def _go_last_ready(self) -> None:
+        t = self.frame
+        while t + 1 <= self.model.last and self.model.ready(t + 1):
+            t += 1
+        self.go(t)
+
+    def show_help(self) -> None:
+        print(HELP)
+        box = QtWidgets.QMessageBox(self)
+        box.setWindowTitle("Keyboard shortcuts")
+        box.setText(f"<pre>{HELP}</pre>")
+        box.setModal(False)
+        box.show()
+
+    # }}}
+
+    # {{{ files: open, save, record
+
+    def open_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Open scene or session", "",
+                                                        "Sessions and scenes (*.toml *.json)")
+        if path:
+            self.open_path(Path(path))
+
+    def open_path(self, path: Path) -> "WorkbenchWindow | None":
+        """Open another session or scene in a new window (this one closes); errors stay in this one."""
+        from workbench import session as sessions
+
+        try:
+            s = sessions.load(path)
+        except WorkbenchError as exc:
+            self.statusBar().showMessage(str(exc))
+            box = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Warning, "Cannot open", str(exc),
+                                        QtWidgets.QMessageBox.Ok, self)
+            box.setModal(False)  # never blocks the window (or a script driving it)
+            box.show()
+            return None
+        w = WorkbenchWindow(s)
+        w.show()
+        self.close()
+        return w
+
+    def save_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save session", "session.toml",
+                                                        "Session (*.toml *.json)")
+        if path:
+            self.save_path(Path(path))
+
+    def save_path(self, path: Path) -> bool:
+        """The current settings (parameters, stratified n) as a session file, written atomically."""
+        s = self.model.session
+        try:
+            s.save(path)
+        except (WorkbenchError, OSError) as exc:
+            self.statusBar().showMessage(f"not saved: {exc}")
+            return False
+        self.statusBar().showMessage(f"saved {path}")
+        return True
+
+    def record_dialog(self) -> None:
+        path = QtWidgets.QFileDialog.getSaveFileName(self, "Record to (a new .zarr folder)", "recording.zarr")[0]
+        if path:
+            self.record_path(Path(path))
+
+    def record_path(self, path: Path) -> bool:
+        """Record the current settings as `workbench run --record` would, in a background process
+        (the same file as from the command line; the window stays responsive)."""
+        if self.recording is not None and self.recording.poll() is None:
+            self.statusBar().showMessage("a recording is already running")
+            return False
+        if path.exists():
+            self.statusBar().showMessage(f"{path} exists (a recording is never overwritten)")
+            return False
+        session_file = path.with_name(path.name + ".session.toml")
+        if not self.save_path(session_file):
+            return False
+        self._record_out = Path(tempfile.mkdtemp(prefix="workbench-record-"))
+        self._record_log = open(self._record_out / "stderr.txt", "w+")  # a file: a full pipe would stall it
+        self.recording = subprocess.Popen(
+            [sys.executable, "-m", "workbench.cli", "run", str(session_file), "--record", str(path),
+             "--out", str(self._record_out), "--quiet"], stdout=subprocess.DEVNULL, stderr=self._record_log)
+        self._record_target = path
+        self.statusBar().showMessage(f"recording {path}...")
+        return True
+
+    # }}}
+
+    # {{{ the timer: take arrived frames, play, draw
+
+    def tick(self) -> None:
+        if self.model.poll():
+            self._dirty = True
+        if self.model.errors:
+            self.statusBar().showMessage(self.model.errors[-1].strip().splitlines()[-1])
+        if self.playing and self.play_timer.elapsed() >= PLAY_MS and self.model.ready(self.frame):
+            if self.frame >= self.model.last:
+                self.set_playing(False)
+            else:
+                self.play_timer.restart()
+                self.go(self.frame + 1)
+                self.model.request(min(self.frame + 1, self.model.last))  # one frame ahead
+        if self.recording is not None and self.recording.poll() is not None:
+            self._record_log.seek(0)
+            rc, err = self.recording.returncode, self._record_log.read()
+            self._record_log.close()
+            self.statusBar().showMessage(f"recorded {self._record_target}" if rc == 0 else
+                                         f"recording failed: {err.strip().splitlines()[-1] if err else rc}")
+            self.recording = None
+        if not self.playing and self.model.ready(self.frame):
+            self.model.want_groundtruth(self.frame)  # paused on an unmeasured frame: render its truth too
+        if self._dirty:
+            self._render()
+
+    def _render(self) -> None:
+        t = self.frame
+        state = (t, self.difference, self.model.stratified_n, len(self.model.gt),
+                 tuple(len(v) for v in self.model.outputs.values()), tuple(self.model.gen.values()))
+        if state != self._shown:  # the images changed (not just the zoom)
+            self.views.show(self.model.images(t, self.difference))
+            self._shown = state
+        else:
+            self.vtk_window.Render()
+        ready = self.model.ready(t)
+        gt_left = len([f for f in self.model.gt_frames if f not in self.model.gt])
+        self.transport.show_frame(t, "ready" if ready else "computing...")
+        if not self.model.errors:
+            self.statusBar().showMessage(("" if ready else f"frame {t} computing...  ") +
+                                         (f"ground truth: {gt_left} frames to go" if gt_left else
+                                          "ground truth: all frames"))
+        self._dirty = False
+
+    def wait_for(self, t: int, timeout_s: float = 300.0) -> bool:
+        """Process events until frame t, every frame before it and their ground truth are in (scripts, tests)."""
+        deadline = QtCore.QDeadlineTimer(int(timeout_s * 1000))
+        app = qt_app()
+        while not deadline.hasExpired():
+            app.processEvents(QtCore.QEventLoop.AllEvents, 50)
+            if self.model.errors:
+                raise RuntimeError(self.model.errors[-1])
+            frames_in = all(self.model.ready(f) for f in range(self.session.start, t + 1))
+            gt_in = all(f in self.model.gt for f in self.model.gt_frames if f <= t)
+            if frames_in and gt_in:
+                self.tick()
+                self._render()
+                return True
+            QtCore.QThread.msleep(10)
+        return False
+
+    def closeEvent(self, event: QtGui.QCloseEvent) -> None:
+        self.timer.stop()
+        self.model.close()
+        self.vtk_widget.Finalize()  # release the GL context before Qt destroys the widget
+        super().closeEvent(event)
+
+    # }}}
+
+
+def run_window(session: Session, screenshot: Path | None = None, frame: int | None = None) -> int:
+    """`workbench gui SESSION`: the window until closed; with a screenshot path, open it, render
+    `frame`, write the views (through VTK: Qt cannot grab GL widgets) and close."""
+    app = qt_app()
+    w = WorkbenchWindow(session)
+    w.show()
+    if screenshot is None:
+        print(HELP)
+        return app.exec()
+    t = session.start if frame is None else frame
+    w.go(t)
+    if not w.wait_for(t):
+        w.close()
+        raise WorkbenchError(f"frame {t} did not finish rendering in time", field="--frame")
+    w.views.screenshot(screenshot)
+    w.close()
+    app.processEvents()
+    return 0
+
+
+def run_replay_window(recording: Any, screenshot: Path | None = None, frame: int | None = None) -> int:
+    """`workbench replay RECORDING`: the recorded frames in the same window; nothing re-rendered."""
+    from workbench.gui.sources import RecordingSource
+    from workbench.recording import replay_session
+
+    app = qt_app()
+    session = replay_session(recording)
+    ss = sorted(int(k[2:]) for k in recording.methods if k.startswith("ss") and k[2:].isdigit())
+    w = WorkbenchWindow(session, source=RecordingSource(recording), title=f"workbench replay: {recording.path}",
+                        stratified_choices=ss or None, replay=True)
+    w.show()
+    if screenshot is None:
+        print(HELP)
+        return app.exec()
+    t = session.start if frame is None else frame
+    w.go(t)
+    if not w.wait_for(t):
+        raise WorkbenchError(f"frame {t} is not in the recording", field="--frame")
+    w.views.screenshot(screenshot)
+    w.close()
+    return 0
+
+
+if os.environ.get("QT_QPA_PLATFORM") == "offscreen":  # pragma: no cover - a user setting, not ours
+    print("workbench: QT_QPA_PLATFORM=offscreen cannot draw VTK views; use a display or Xvfb", file=sys.stderr)
