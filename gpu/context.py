@@ -19,6 +19,8 @@ import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
 
+from gpu import guard
+
 SHADER_DIR = Path(__file__).resolve().parent.parent / "shaders"
 LOCAL_1D = 64  # work-group size of every 1-D pass
 
@@ -129,6 +131,8 @@ class GpuContext:
         bufs = [a.data if isinstance(a, cla.Array) else a for a in args]
         ev = kernel(self.queue, global_size, local_size, *bufs)
         self.timer.add(pass_name, ev)
+        if guard.ACTIVE:  # debug runs only (WORKBENCH_DEBUG=1, --debug): NaN/Inf in any written buffer
+            guard.check(self.queue, pass_name, kernel, args)
         return ev
 
     def run_1d(self, pass_name: str, kernel: cl.Kernel, n: int, *args: object, per_item: int = 1) -> cl.Event:

@@ -258,3 +258,36 @@ def test_replay_window_shows_recorded_frames(qtbot, tmp_path):
         assert w.model.psnr["noaa"][t] == pytest.approx(rec.metrics("noaa", t)["psnr"], abs=1e-9)
     assert not w.panel.widgets[("amortized", "tau_b")].isEnabled()
     w.close()
+
+
+def test_measure_fps_reports_rate_and_passes():
+    from workbench.gui.window import measure_fps
+
+    s = _session(frames=4)
+    s.methods = ["noaa", "amortized"]
+    line = measure_fps(s, 3)
+    assert "3 frames in" in line and "frames/s" in line and "amortized" in line, line
+    fps = float(line.split(" = ")[1].split()[0])
+    assert fps > 0
+
+
+def test_replay_screenshot_headless(tmp_path):
+    """`workbench replay R --screenshot`: the recorded frame in the views, no display, nothing rendered."""
+    import matplotlib.image
+
+    from workbench.cli import main
+    from workbench.gui.views import LABEL_PX
+    from workbench.recording import Recording
+
+    s = _session(frames=3)
+    s.methods = ["noaa", "amortized"]
+    s.quality_every = 2
+    s.save(tmp_path / "s.toml")
+    assert main(["run", str(tmp_path / "s.toml"), "--record", str(tmp_path / "r.zarr"), "--out",
+                 str(tmp_path / "o"), "--quiet"]) == 0
+    assert main(["replay", str(tmp_path / "r.zarr"), "--screenshot", str(tmp_path / "r.png"), "--frame", "2"]) == 0
+    img = matplotlib.image.imread(tmp_path / "r.png")[..., :3]
+    rec = Recording(tmp_path / "r.zarr")
+    want = (np.clip(rec.color("amortized", 2), 0, 1) * 255 + 0.5).astype(np.uint8) / 255.0
+    got = img[LABEL_PX:LABEL_PX + H, W:2 * W]  # the second view: amortized
+    assert np.abs(got - want).max() < 1.5 / 255

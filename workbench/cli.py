@@ -42,11 +42,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     from workbench import report, session as sessions
     from workbench.run import run
 
+    if args.debug:  # every pass's written buffers checked for NaN/Inf (gpu/guard.py)
+        from gpu import guard
+
+        guard.enable()
     s = sessions.load(args.target)
     _apply_overrides(s, args)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise WorkbenchError("exists and is not a folder", field="--out")
+    from workbench.distributed import client_for
+
+    client = client_for(args.scheduler)  # None: all in this process; checked before anything is written
     renderer = None
     if args.device:
         from gpu.context import GpuContext, GpuError
@@ -74,7 +81,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         on_row = lambda m, t, o, row, sb: recorder.add(m, t, o.color, o.maps, row, sb)  # noqa: E731
     try:
         result = run(s, progress=not args.quiet, renderer=renderer, sweep_jittered=args.sweep_jittered,
-                     on_row=on_row, on_gt=recorder.add_groundtruth if recorder is not None else None)
+                     on_row=on_row, on_gt=recorder.add_groundtruth if recorder is not None else None,
+                     client=client)
     except KeyboardInterrupt:
         if recorder is not None:
             from workbench.recording import Recording
@@ -82,6 +90,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"workbench: recording {args.record} stopped at {Recording(args.record).stopped_at()}; "
                   "the frames before it are readable", file=sys.stderr)
         raise
+    finally:
+        if client is not None:
+            client.close()
     if rec_in is not None:
         from workbench.recording import verify
 
@@ -98,22 +109,81 @@ def cmd_run(args: argparse.Namespace) -> int:
             p = m["psnr_mean"]
             print(f"{key:10s} PSNR {p if p is None else round(p, 2)!s:>6} dB  {m['ms_per_frame']:8.1f} ms/frame  "
                   f"{m['evals_per_pixel_mean']:.2f} evals/px  {m['state_bytes']} B state")
-        print(f"wrote {out}/summary.json, frames.csv, side_by_side.png, psnr.png")
+        from workbench.stability import summary_lines
+
+        print("\n".join(summary_lines(summary)))
+        print(f"wrote {out}/summary.json, frames.csv, side_by_side.png, psnr.png"
+              + (", stability.png" if summary.get("events") else ""))
+    return 0
+
+
+def cmd_stability(args: argparse.Namespace) -> int:
+    """Every method on every stress case: the table of BENCHMARKS.md's Stability section."""
+    from workbench import stability
+
+    paths = [Path(p) for p in args.sessions] or stability.stress_sessions()
+    if not paths:
+        raise WorkbenchError("no stress sessions found", field="sessions")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError("exists and is not a folder", field="--out")
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
+    if methods:
+        from workbench import session as sessions
+
+        sessions.check_methods(methods, {}, None, "--methods")
+    size = _size(args.size) if args.size else None
+    if size:
+        from workbench.render import check_size
+
+        check_size(*size, field="--size")
+    for opt in ("frames", "gt_samples"):
+        if getattr(args, opt) is not None and getattr(args, opt) < 1:
+            raise WorkbenchError("must be at least 1", field="--" + opt.replace("_", "-"))
+    if args.debug:
+        from gpu import guard
+
+        guard.enable()
+    md = stability.report(paths, out, None if args.no_benchmarks else Path(args.benchmarks), methods=methods,
+                          size=size, frames=args.frames, gt_samples=args.gt_samples, progress=not args.quiet)
+    if not args.quiet:
+        print(md)
+    print(f"wrote {out}/stability.md" + ("" if args.no_benchmarks else f" and the Stability section of {args.benchmarks}"))
     return 0
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from workbench import session as sessions
-    from workbench.bench import bench
+    from workbench.bench import DEFAULT_SESSIONS, bench, profile
 
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError("exists and is not a folder", field="--out")
+    if args.repeats < 1:
+        raise WorkbenchError("must be at least 1", field="--repeats")
     items = []
-    for target in args.sessions:
+    for target in args.sessions or [str(p) for p in DEFAULT_SESSIONS]:
         s = sessions.load(target)
         _apply_overrides(s, args)
         items.append((Path(target).stem, s))
-    for line in bench(items, Path(args.out), progress=not args.quiet):
+    if args.profile:
+        print(profile(items, out, progress=not args.quiet))
+        print(f"wrote {args.out}/profile.md and profile.csv")
+        return 0
+    from workbench.distributed import client_for
+
+    client = client_for(args.scheduler)  # None: all in this process
+    if args.farm_out and client is None:
+        raise WorkbenchError("needs --scheduler (or $WORKBENCH_SCHEDULER)", field="--farm-out")
+    try:
+        lines = bench(items, out, progress=not args.quiet, repeats=args.repeats, sweep=not args.no_sweep,
+                      client=client, farm_out=args.farm_out)
+    finally:
+        if client is not None:
+            client.close()
+    for line in lines:
         print(line)
-    print(f"wrote {args.out}/bench.md and bench.csv")
+    print(f"wrote {args.out}/bench.md, bench.csv and one chart per session")
     return 0
 
 
@@ -171,6 +241,11 @@ def cmd_gui(args: argparse.Namespace) -> int:
         print(f"wrote {args.screenshot}")
         return 0
     _need_display()
+    if args.measure_fps:
+        from workbench.gui.window import measure_fps
+
+        print(measure_fps(s, args.measure_fps))
+        return 0
     from workbench.gui.window import run_window
 
     rc = run_window(s, Path(args.screenshot) if args.screenshot else None, args.frame)
@@ -179,11 +254,25 @@ def cmd_gui(args: argparse.Namespace) -> int:
     return rc
 
 
-
 def cmd_precompute_alpha(args: argparse.Namespace) -> int:
     from workbench import alpha_table
 
     alpha_table.precompute(Path(args.out) if args.out else None, n_v=args.size, n_tau=args.size)
+    return 0
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    """The paper's figures from our own runs: figN.png + figN.json each, into --out."""
+    from workbench import figures
+
+    only = figures.parse_only(args.only)
+    size = _size(args.size) if args.size else None
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError("exists and is not a folder", field="--out")
+    written = figures.make_figures(out, only=only, size=size, quick=args.quick, progress=not args.quiet)
+    if not args.quiet:
+        print(f"wrote {len(written)} files into {out}: " + ", ".join(p.name for p in written))
     return 0
 
 
@@ -205,14 +294,33 @@ def build_parser() -> argparse.ArgumentParser:
                    "or $WORKBENCH_CL_DEVICE)")
     r.add_argument("--record", help="also write every frame's outputs and metrics to this zarr folder")
     r.add_argument("--verify", help="re-render and compare with this recording (bit for bit on its device)")
+    r.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786) or 'local' (a worker per core): "
+                   "ground truth and sweeps run there (default $WORKBENCH_SCHEDULER, else all in this process)")
+    r.add_argument("--debug", action="store_true",
+                   help="check every kernel's written buffers for NaN/Inf after each pass (also WORKBENCH_DEBUG=1)")
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
+    st = sub.add_parser("stability", help="every method on every stress case (sessions/stress/): the stability "
+                        "table, also into BENCHMARKS.md's Stability section")
+    st.add_argument("sessions", nargs="*", help="session files (default: sessions/stress/*.toml)")
+    st.add_argument("--size")
+    st.add_argument("--frames", type=int)
+    st.add_argument("--gt-samples", type=int)
+    st.add_argument("--methods", help="comma-separated keys (default: every method of the registry)")
+    st.add_argument("--out", default="out/stability")
+    st.add_argument("--benchmarks", default="BENCHMARKS.md", help="file whose Stability section is replaced")
+    st.add_argument("--no-benchmarks", action="store_true", help="only out/stability.md")
+    st.add_argument("--debug", action="store_true", help="the kernel guard on (see run --debug)")
+    st.add_argument("--quiet", action="store_true")
+    st.set_defaults(func=cmd_stability)
     gui = sub.add_parser("gui", help="the desktop workbench (VTK in Qt); --screenshot renders it offscreen")
     gui.add_argument("target", help="session or scene file")
     gui.add_argument("--screenshot", help="write the window at --frame to this PNG and exit (no display needed)")
     gui.add_argument("--frame", type=int)
     gui.add_argument("--window", action="store_true",
                      help="with --screenshot: open the real window (e.g. under Xvfb), render, write, close")
+    gui.add_argument("--measure-fps", type=int, metavar="FRAMES",
+                     help="open the window, render FRAMES frames with every method, print frames per second")
     gui.add_argument("--size")
     gui.add_argument("--frames", type=int)
     gui.add_argument("--methods")
@@ -227,19 +335,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_replay)
     b = sub.add_parser("bench", help="every method on the same frames of several sessions: cost and quality table")
-    b.add_argument("sessions", nargs="+")
+    b.add_argument("sessions", nargs="*", help="session files (default: brick pan, rotate and zoom)")
     b.add_argument("--frames", type=int)
     b.add_argument("--size")
     b.add_argument("--methods")
     b.add_argument("--quality-every", type=int)
     b.add_argument("--quality-start", type=int)
+    b.add_argument("--gt-samples", type=int, help="ground-truth samples per pixel (default 256)")
+    b.add_argument("--repeats", type=int, default=3, help="interleaved runs; ms are medians over them (default 3)")
+    b.add_argument("--no-sweep", action="store_true", help="only the sessions' own method settings, no knob sweeps")
+    b.add_argument("--profile", action="store_true",
+                   help="only the per-pass profile of noaa, ss4, amortized and the shader rate (no ground truth)")
     b.add_argument("--out", default="out/bench")
+    b.add_argument("--scheduler", help="Dask scheduler address or 'local': missing ground truth is computed there "
+                   "(default $WORKBENCH_SCHEDULER, else all in this process)")
+    b.add_argument("--farm-out", action="store_true", help="with --scheduler: every setting is its own task too "
+                   "(same quality; its ms are then measured alone on a worker, not interleaved)")
     b.add_argument("--quiet", action="store_true")
     b.set_defaults(func=cmd_bench)
     a = sub.add_parser("precompute-alpha", help="simulate and store the alpha_tau_b table (§5.2)")
     a.add_argument("--size", type=int, default=64, help="table samples per axis (64 in the paper)")
     a.add_argument("--out", help="output .npz (default: the packaged table)")
     a.set_defaults(func=cmd_precompute_alpha)
+    f = sub.add_parser("figures", help="regenerate the paper's figures (3, 6-12) from our own runs: PNG + JSON each")
+    f.add_argument("--out", default="out/figures", help="output folder (default out/figures)")
+    f.add_argument("--only", help="comma-separated figures, e.g. fig3,fig8 (default: all)")
+    f.add_argument("--size", help="WxH of the scene figures 8-12 (default: the sessions' own; fig3/fig6 charts "
+                   "keep theirs)")
+    f.add_argument("--quick", action="store_true", help="tiny sizes, few frames, 16-sample ground truth (tests)")
+    f.add_argument("--quiet", action="store_true")
+    f.set_defaults(func=cmd_figures)
     return ap
 
 
@@ -254,6 +379,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("workbench: interrupted", file=sys.stderr)
         return 130
+    except RuntimeError as exc:  # the kernel guard (--debug): a bug, not bad input, so exit 3
+        from gpu.guard import NonFiniteOutput
+
+        if not isinstance(exc, NonFiniteOutput):
+            raise
+        print(f"workbench: {exc}", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

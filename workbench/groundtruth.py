@@ -64,12 +64,17 @@ class GroundTruth:
                 pass  # a damaged cache entry is recomputed
         img = self.compute(t)
         if self.cache:
-            p.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=p.parent, suffix=".npy.tmp")
-            with os.fdopen(fd, "wb") as fh:
-                np.save(fh, img)
-            os.replace(tmp, p)  # atomic: a crash never leaves half a frame in the cache
+            self.store(t, img)
         return img
+
+    def store(self, t: int, img: np.ndarray) -> None:
+        """Write frame t into the cache (also for frames computed elsewhere, e.g. on a Dask worker)."""
+        p = self.path(t)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=p.parent, suffix=".npy.tmp")
+        with os.fdopen(fd, "wb") as fh:
+            np.save(fh, img)
+        os.replace(tmp, p)  # atomic: a crash never leaves half a frame in the cache
 
     def compute(self, t: int) -> np.ndarray:
         r, g = self.r, self.r.gpu

@@ -13,7 +13,7 @@ function of the frame index t, so any frame can be rendered alone (SPEC §3).
 | zoom        | camera          | amplitude (0.5): dolly distance × exp(amplitude·sin(2πt/period)), period (60) |
 | orbit       | all             | center [0,0,0], axis [0,1,0], degrees_per_frame                    |
 | oscillate   | all             | amplitude [x,y,z], period (60): offset amplitude·sin(2πt/period)   |
-| cut         | camera          | at_frame, eye, target: a second static view from at_frame on       |
+| cut         | camera          | at_frame, eye, target: a second view from at_frame on; velocity [0,0,0]: both shots pan at it |
 | keyframes   | all             | keys: [{frame, translate|eye, target?}], linear between keys        |
 """
 
@@ -27,6 +27,8 @@ import numpy as np
 
 from workbench.errors import WorkbenchError
 from workbench.schema import Table
+
+MAX_DEGREES = 1e6  # per frame: beyond it degrees × t overflows math.sin (a ValueError, not a NaN)
 
 MOTION_TYPES = {
     "camera": {"static", "pan", "rotate", "zoom", "orbit", "oscillate", "cut", "keyframes"},
@@ -73,10 +75,10 @@ class Motion:
         if typ in ("pan", "translate"):
             f["velocity"] = tbl.vec("velocity", 3)
         elif typ == "rotate" and kind == "camera":
-            f["degrees_per_frame"] = tbl.num("degrees_per_frame")
+            f["degrees_per_frame"] = tbl.num("degrees_per_frame", lo=-MAX_DEGREES, hi=MAX_DEGREES)
         elif typ == "rotate":
             f["axis"] = tbl.vec("axis", 3, default=[0, 0, 1], nonzero=True)
-            f["degrees_per_frame"] = tbl.num("degrees_per_frame")
+            f["degrees_per_frame"] = tbl.num("degrees_per_frame", lo=-MAX_DEGREES, hi=MAX_DEGREES)
             f["center"] = tbl.vec("center", 3, default=[0, 0, 0])
         elif typ == "zoom":
             f["amplitude"] = tbl.num("amplitude", default=0.5, lo=0.0, hi=3.0)
@@ -84,7 +86,7 @@ class Motion:
         elif typ == "orbit":
             f["center"] = tbl.vec("center", 3, default=[0, 0, 0])
             f["axis"] = tbl.vec("axis", 3, default=[0, 1, 0], nonzero=True)
-            f["degrees_per_frame"] = tbl.num("degrees_per_frame")
+            f["degrees_per_frame"] = tbl.num("degrees_per_frame", lo=-MAX_DEGREES, hi=MAX_DEGREES)
         elif typ == "oscillate":
             f["amplitude"] = tbl.vec("amplitude", 3)
             f["period"] = tbl.num("period", default=60.0, lo=1e-3)
@@ -92,6 +94,7 @@ class Motion:
             f["at_frame"] = tbl.int("at_frame", lo=0)
             f["eye"] = tbl.vec("eye", 3)
             f["target"] = tbl.vec("target", 3)
+            f["velocity"] = tbl.vec("velocity", 3, default=[0, 0, 0])  # both shots pan at it
         elif typ == "keyframes":
             keys = tbl.list_of_tables("keys", min_len=1)
             parsed = []
@@ -166,8 +169,10 @@ class Motion:
             return m[:3, :3] @ eye + m[:3, 3], target if typ == "orbit" else m[:3, :3] @ target + m[:3, 3], up
         if typ == "cut":
             if t >= f["at_frame"]:
-                return f["eye"], f["target"], up
-            return eye, target, up
+                d = f["velocity"] * (t - f["at_frame"])
+                return f["eye"] + d, f["target"] + d, up
+            d = f["velocity"] * t
+            return eye + d, target + d, up
         if typ == "keyframes":
             a, b, w = self._keys_at(t)
             return (1 - w) * a["eye"] + w * b["eye"], (1 - w) * a["target"] + w * b["target"], up

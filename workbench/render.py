@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import pyopencl as cl
 import pyopencl.array as cla
 
 from gpu.context import GpuContext, default_context
@@ -22,6 +23,9 @@ from workbench.scene import FRAME_LAYOUT, Scene
 
 MAX_SIZE = 8192
 MAX_PIXELS = 16_777_216
+# depth_view is kept in half-float history buffers (§7): beyond the largest half it would be Inf.
+# Farther hits store this depth, so their reprojection depth test fails and they are re-shaded.
+DEPTH_MAX = 65504.0
 
 
 def check_size(width: int, height: int, file: object = None, field: str = "size") -> None:
@@ -71,6 +75,8 @@ class Renderer:
         self.k_surface = g.kernel("surface.cl", "surface", self.defines)
         self.k_shade = g.kernel("shade.cl", "shade", self.defines)
         self._frames: dict[int, cla.Array] = {}
+        self._centers: np.ndarray | None = None
+        self._in_flight: list[tuple[cl.Event, object]] = []  # host memory queued kernels read (cast)
         self.rays_cast = 0
         self.shader_evals = 0
 
@@ -87,24 +93,31 @@ class Renderer:
         return d
 
     def pixel_centers(self) -> np.ndarray:
-        """(H, W, 2) float32 screen positions of pixel centers."""
-        ys, xs = np.mgrid[0 : self.height, 0 : self.width].astype(np.float32)
-        return np.stack([xs + 0.5, ys + 0.5], axis=-1)
+        """(H, W, 2) float32 screen positions of pixel centers (one read-only array, built once:
+        every method asks for it every frame, and building it cost ~2 ms at 512×384)."""
+        if self._centers is None:
+            ys, xs = np.mgrid[0 : self.height, 0 : self.width].astype(np.float32)
+            self._centers = np.stack([xs + 0.5, ys + 0.5], axis=-1)
+            self._centers.flags.writeable = False
+        return self._centers
 
     def rays(self, t: int, px: np.ndarray) -> np.ndarray:
         """(..., 6) float32 rays (origin, unnormalized direction) through screen positions px (..., 2)."""
         w2c, eye = self.scene.view(t)
         k = self.scene.intrinsics(self.width, self.height)
-        r = w2c[:, :3].astype(np.float32)
-        out = np.empty(px.shape[:-1] + (6,), np.float32)
-        out[..., :3] = eye
-        # [a, b, 1] @ R with a = (x - cx) / fx, b = (y - cy) / fy: one float32 matrix product
+        # [a, b, 1] @ M with a = (x - cx) / fx, b = (y - cy) / fy and M = [[0, R_0], [0, R_1], [eye, R_2]]:
+        # one float32 matrix product straight into the (..., 6) output gives origin (exactly eye:
+        # the other terms are exact zeros) and direction [a, b, 1] @ R. Writing the two halves
+        # separately into the interleaved array cost 4× more (8.7 against 1.7 ms at 512×384).
+        m = np.zeros((3, 6), np.float32)
+        m[:, 3:] = w2c[:, :3]
+        m[2, :3] = eye
         ab1 = np.empty(px.shape[:-1] + (3,), np.float32)
         ab1[..., 0] = (px[..., 0] - np.float32(k[0, 2])) * np.float32(1.0 / k[0, 0])
         ab1[..., 1] = (px[..., 1] - np.float32(k[1, 2])) * np.float32(1.0 / k[1, 1])
         ab1[..., 2] = 1.0
-        out[..., 3:] = ab1 @ r
-        return out
+        out = np.empty(px.shape[:-1] + (6,), np.float32)
+        return np.matmul(ab1, m, out=out)
 
     # }}}
 
@@ -118,19 +131,26 @@ class Renderer:
         rc = self.scene.raycasting_scene(t)
         rays = self.rays(t, px).reshape(-1, 6)
         hit = rc.cast_rays(o3d.core.Tensor.from_numpy(rays))
-        geom = hit["geometry_ids"].numpy().astype(np.uint32, copy=False)
-        prim = hit["primitive_ids"].numpy().astype(np.uint32, copy=False)
-        uv = hit["primitive_uvs"].numpy().astype(np.float32, copy=False)
-        t_hit = hit["t_hit"].numpy().astype(np.float32, copy=False)
-        t_hit = np.where(np.isfinite(t_hit), t_hit, 0.0).astype(np.float32)
+        # t_hit is inf on a miss; "surface" never reads it there (it keys misses on the geometry id).
+        hits = [np.ascontiguousarray(hit[name].numpy(), dtype)
+                for name, dtype in (("geometry_ids", np.uint32), ("primitive_ids", np.uint32),
+                                    ("primitive_uvs", np.float32), ("t_hit", np.float32))]
+        np.minimum(hits[3], np.float32(DEPTH_MAX), out=hits[3])
         self.gpu.timer.add_host("raycast", (time.perf_counter() - t0) * 1e3)
         n = rays.shape[0]
         self.rays_cast += n
         g = self.gpu
         p_obj = g.empty((n, 4), np.float32)
         n_obj = g.empty((n, 4), np.float32)
-        g.run_1d("surface", self.k_surface, n, g.to_device(geom), g.to_device(prim), g.to_device(uv),
-              g.to_device(t_hit), self.d_vertices, self.d_normals, self.d_triangles, self.d_tri_offset, p_obj, n_obj)
+        # The hit arrays go to "surface" without a copy: on a CPU device (PoCL) a USE_HOST_PTR
+        # buffer is the host memory itself. That memory must outlive the queued kernel, whoever
+        # drops the Surface: it is held with the kernel's event until the event completes.
+        inputs = [cl.Buffer(g.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=a) for a in hits]
+        ev = g.run_1d("surface", self.k_surface, n, *inputs, self.d_vertices, self.d_normals, self.d_triangles,
+                      self.d_tri_offset, p_obj, n_obj)
+        done = cl.command_execution_status.COMPLETE
+        self._in_flight = [(e, k) for e, k in self._in_flight if e.command_execution_status != done]
+        self._in_flight.append((ev, (hit, hits, inputs)))
         return Surface(p_obj, n_obj, n)
 
     def shade(self, t: int, surf: Surface, out: cla.Array | None = None) -> cla.Array:

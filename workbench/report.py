@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from workbench import stability
 from workbench.run import RunResult
 
 
@@ -91,6 +92,10 @@ def psnr_chart_png(result: RunResult) -> bytes:
         if pts:
             x, y = zip(*pts)
             ax.plot(x, y, marker=".", label=key)
+    for e in stability.scene_events(result.session.scene, result.session.frame_range):  # cut, light on, ...
+        ax.axvline(e.frame, color="k", ls="--", lw=0.8)
+        ax.annotate(e.kind, (e.frame, 1), xycoords=("data", "axes fraction"), fontsize=7, rotation=90, va="top",
+                    ha="right")
     ax.set_xlabel("frame")
     ax.set_ylabel("PSNR (dB) against ground truth")
     ax.set_title(f"{result.session.scene.name}: PSNR per frame (every {result.session.quality_every} frames)")
@@ -111,6 +116,8 @@ def write_all(result: RunResult, out_dir: Path) -> dict:
         "side_by_side.png": side_by_side_png(result),
         "psnr.png": psnr_chart_png(result),
     }
+    if summary.get("events"):  # runs with a cut, a light switched on, a disocclusion, ...
+        files["stability.png"] = stability.chart_png(result)
     for name, data in files.items():
         write_atomic(out_dir / name, data)
     return summary

@@ -19,7 +19,7 @@ from typing import Any, Callable
 import numpy as np
 from tqdm import tqdm
 
-from workbench import metrics
+from workbench import metrics, stability
 from workbench.errors import WorkbenchError
 from workbench.groundtruth import GroundTruth
 from workbench.methods import FrameOutput, Method, make_method
@@ -39,6 +39,9 @@ class FrameRow:
     ssim: float | None = None
     flicker: float | None = None
     passes: dict[str, float] = field(default_factory=dict)
+    wall_ms: float | None = None  # the whole render(t) call on the host, passes and host work alike
+    error_region: int | None = None  # pixels of the largest region with |error| > threshold (stability.py)
+    extra_evals: float | None = None  # share of the eval map's evaluations that are extra (§5.3)
 
 
 @dataclass
@@ -53,6 +56,7 @@ class RunResult:
     gt_ms: float | None
     maps: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     jittered_sweep: dict[float, float] | None = None  # alpha -> mean PSNR, when swept
+    settings: list[tuple[str, str, dict[str, Any]]] | None = None  # (label, key, params) when run by setting
 
     def summary(self) -> dict[str, Any]:
         s = self.session
@@ -69,9 +73,12 @@ class RunResult:
             "gt_ms_per_frame": self.gt_ms,
             "methods": {},
         }
+        events = stability.scene_events(s.scene, s.frame_range)
+        out["events"] = [{"frame": e.frame, "kind": e.kind} for e in events]
         if self.jittered_sweep is not None:
             out["jittered_sweep"] = {f"{a:g}": p for a, p in self.jittered_sweep.items()}
-        for key in s.methods:
+        params = {label: p for label, _, p in self.settings} if self.settings else s.params
+        for key in self.labels:
             rows = [r for r in self.rows if r.method == key]
             q = [r.psnr for r in rows if r.psnr is not None]
             qs = [r.ssim for r in rows if r.ssim is not None]
@@ -91,9 +98,15 @@ class RunResult:
                 "evals_per_pixel_max": max(r.evals_max for r in rows),
                 "rays_per_pixel_mean": statistics.fmean(r.rays_per_pixel for r in rows),
                 "state_bytes": self.state_bytes[key],
-                "params": _jsonable(s.params.get(key, {})),
+                "params": _jsonable(params.get(key) or {}),
+                "stability": stability.method_summary(rows, events, s.start + s.frames),
             }
         return out
+
+    @property
+    def labels(self) -> list[str]:
+        """The names rows carry: the session's method keys, or the settings' labels."""
+        return [label for label, _, _ in self.settings] if self.settings else list(self.session.methods)
 
 
 def _mean(v: list[float]) -> float | None:
@@ -134,13 +147,23 @@ def sweep_jittered_alpha(session: Session, r: Renderer, refs: dict[int, np.ndarr
 def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, FrameOutput], None] | None = None,
         renderer: Renderer | None = None, sweep_jittered: bool = False,
         on_row: Callable[[str, int, FrameOutput, FrameRow, int], None] | None = None,
-        on_gt: Callable[[int, np.ndarray], None] | None = None) -> RunResult:
+        on_gt: Callable[[int, np.ndarray], None] | None = None,
+        settings: list[tuple[str, str, dict[str, Any]]] | None = None, flicker_pairs: bool = False,
+        client: Any = None, ground_truth: dict[int, np.ndarray] | None = None) -> RunResult:
     """Render every method of the session; `on_frame` sees each output as it renders, `on_row`
     (recording) each output with its metrics and the method's state bytes, `on_gt` each
-    ground-truth frame."""
+    ground-truth frame. `settings` (label, method key, params) replaces the session's methods,
+    e.g. one method at several parameter values, all in the same alternating loop (rows are named
+    by label). `flicker_pairs` also renders the ground truth of the frame before each quality
+    frame, so flicker is measured even when quality frames are not consecutive. `client` (a Dask
+    client, workbench.distributed) computes the missing ground truth and the jittered sweep on a
+    cluster; the rest runs here. `ground_truth` gives frames already computed (a worker running
+    one setting is sent them instead of computing or caching them)."""
     w, h = session.size
     r = renderer or Renderer(session.scene, w, h)
     qf = quality_frames(session)
+    measured = set(qf)
+    gt_frames = sorted(measured | ({t - 1 for t in qf if t - 1 >= session.start} if flicker_pairs else set()))
     gt = GroundTruth(r, samples=session.gt_samples, seed=session.seed)
     showcase_t = qf[-1]
     rows: list[FrameRow] = []
@@ -150,8 +173,15 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
     # Ground truth first, with its own progress bar: it is the costly part (256 samples per pixel).
     refs: dict[int, np.ndarray] = {}
     gt_times = []
-    bar = tqdm(qf, desc="ground truth", unit="frame", disable=not progress, file=sys.stderr)
+    if client is not None:  # the cluster fills the cache; the loop below then reads it
+        from workbench.distributed import groundtruth_frames
+
+        gt_times += groundtruth_frames(session, gt_frames, client, gt=gt, progress=progress).values()
+    bar = tqdm(gt_frames, desc="ground truth", unit="frame", disable=not progress, file=sys.stderr)
     for t in bar:
+        if ground_truth is not None and t in ground_truth:
+            refs[t] = ground_truth[t]
+            continue
         was_cached = gt.cached(t)
         t0 = time.perf_counter()
         refs[t] = gt.render(t)
@@ -162,31 +192,42 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
     showcase["groundtruth"] = refs[showcase_t]
     sweep: dict[float, float] | None = None
     if sweep_jittered and "jittered" in session.methods:
-        sweep = sweep_jittered_alpha(session, r, refs)
+        if client is not None:
+            from workbench.distributed import sweep_jittered as sweep_on_cluster
+
+            sweep = sweep_on_cluster(session, refs, client, progress=progress)
+        else:
+            sweep = sweep_jittered_alpha(session, r, refs)
         best = max(sweep, key=sweep.get)
         session.params.setdefault("jittered", {})["alpha"] = best
 
     # Every method renders frame t before any renders t + 1, in alternating order, so machine
     # drift (this is a shared 2-core machine) hits all methods alike.
+    entries = settings or [(key, key, session.params.get(key)) for key in session.methods]
+    labels = [label for label, _, _ in entries]
     methods: dict[str, Method] = {}
-    for key in session.methods:
-        m = make_method(key, r, session.params.get(key), seed=session.seed)
+    for label, key, params in entries:
+        m = make_method(key, r, params, seed=session.seed)
         m.render(session.start)  # warm-up: JIT-compiles every kernel of the method
         m.reset()
-        methods[key] = m
+        methods[label] = m
     prev: dict[str, tuple[int, np.ndarray]] = {}
     bar = tqdm(session.frame_range, desc="methods", unit="frame", disable=not progress, file=sys.stderr)
     for n, t in enumerate(bar):
-        for key in (session.methods if n % 2 == 0 else session.methods[::-1]):
+        for key in (labels if n % 2 == 0 else labels[::-1]):
             m = methods[key]
+            t0 = time.perf_counter()
             out = m.render(t)
+            wall_ms = (time.perf_counter() - t0) * 1e3
             if on_frame is not None:
                 on_frame(key, t, out)
             row = FrameRow(key, t, out.ms_total, float(out.evals.mean()), float(out.evals.max()),
-                           out.rays_per_pixel, passes=out.ms)
-            if t in refs:
+                           out.rays_per_pixel, passes=out.ms, wall_ms=wall_ms,
+                           extra_evals=stability.extra_eval_share(out.maps.get("eval")))
+            if t in measured:
                 row.psnr = metrics.psnr(refs[t], out.color)
                 row.ssim = metrics.ssim(refs[t], out.color)
+                row.error_region = stability.largest_error_region(refs[t], out.color).area
                 p = prev.get(key)
                 if p is not None and p[0] == t - 1 and (t - 1) in refs:
                     row.flicker = metrics.flicker(refs[t - 1], refs[t], p[1], out.color)
@@ -198,6 +239,6 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
                 maps[key] = out.maps
             rows.append(row)
     state = {key: m.state_bytes() for key, m in methods.items()}
-    rows.sort(key=lambda row: (session.methods.index(row.method), row.frame))  # reports list method by method
+    rows.sort(key=lambda row: (labels.index(row.method), row.frame))  # reports list method by method
     return RunResult(session, r.gpu.device_name, rows, state, qf, showcase, showcase_t,
-                     statistics.median(gt_times) if gt_times else None, maps, sweep)
+                     statistics.median(gt_times) if gt_times else None, maps, sweep, settings)

@@ -23,6 +23,12 @@ Example (sessions/scenes/brick.toml):
     [[lights]]
     position = [2, 3, 6]
     color = [1, 1, 1]
+    # switch_on_frame = 8     # optional: the light is off (ambient only) before frame 8
+
+Optional `[scene] events = [{ frame = 6, kind = "disocclusion" }]` names frames where something
+happens that a method must recover from (kinds: EVENT_KINDS). The stability measures
+(workbench/stability.py) also derive events from the scene itself: a camera `cut` at its
+`at_frame`, a light's `switch_on_frame`.
 
 Meshes are read with Open3D; everything about frame t (cameras, transforms, lights) is a pure
 function of the file and t. A scene's shading "changes over time" when a light or an object
@@ -47,6 +53,11 @@ from workbench.motion import Motion, euler_matrix
 from workbench.schema import Table, read_table
 
 PRIMITIVES = {"plane", "box", "sphere", "cylinder", "torus", "lathe"}
+EVENT_KINDS = {"cut", "light_on", "disocclusion", "leave", "enter"}
+# Float32 shading breaks down beyond these (tests/test_robustness.py): world coordinates of the
+# eye, the light and object origins at any frame, and a pattern's feature coordinate scale × extent.
+MAX_COORD = 1e8
+MAX_PATTERN = 5e7
 
 # Frame record layout, shared with the kernels through -D defines (shaders/common/frame.cl):
 # float4 rows: world->camera 3×4, intrinsics, eye, light, light colour+ambient, background,
@@ -92,6 +103,8 @@ def _primitive(kind: str, tbl: Table) -> Any:
         return m
     if kind == "box":
         sx, sy, sz = tbl.vec("size", 3, default=[1, 1, 1])
+        if min(sx, sy, sz) <= 0:
+            raise WorkbenchError("must be positive", file=tbl.file, field=tbl.path("size"))
         m = o3d.geometry.TriangleMesh.create_box(sx, sy, sz)
         m.translate([-sx / 2, -sy / 2, -sz / 2])
         return m
@@ -196,6 +209,29 @@ def load_mesh(spec: str, tbl: Table, base: Path | None) -> Mesh:
     return Mesh(v.astype(np.float32), n.astype(np.float32), f.astype(np.int32))
 
 
+MAX_PARAM = 1e6  # any material parameter (a bump of 1e20 overflows the shaders' float32)
+# Parameters that divide (smoothstep's edge width): 0 gives 0/0 on a regular jitter-free grid.
+PARAM_LO = {("voronoi", "groove"): 1e-6}
+
+
+def _check_object_range(ot: Table, mat: str, params: np.ndarray, mesh: Mesh, scale: float) -> None:
+    """Refuse what float32 shading cannot represent (NaN in the kernels otherwise)."""
+    names = [n for n, _ in MATERIALS[mat].params]
+    for i, name in enumerate(names):
+        lo = PARAM_LO.get((mat, name), -MAX_PARAM)
+        if not lo <= float(params[i]) <= MAX_PARAM:
+            raise WorkbenchError(f"must lie in [{lo:g}, {MAX_PARAM:g}], got {float(params[i]):g}",
+                                 file=ot.file, field=ot.path(f"params.{name}"))
+    extent = float(np.abs(mesh.vertices).max())
+    if extent * scale > MAX_COORD:
+        raise WorkbenchError(f"object reaches {extent * scale:.3g} world units from its origin (at most {MAX_COORD:g})",
+                             file=ot.file, field=ot.path("scale" if ot.has("scale") else "mesh"))
+    if "scale" in names and abs(float(params[names.index("scale")])) * extent > MAX_PATTERN:
+        raise WorkbenchError(f"pattern too fine for an object this large: scale × extent = "
+                             f"{abs(float(params[names.index('scale')])) * extent:.3g} (at most {MAX_PATTERN:g})",
+                             file=ot.file, field=ot.path("params.scale"))
+
+
 # }}}
 
 
@@ -214,6 +250,7 @@ class Light:
     position: np.ndarray
     color: np.ndarray
     motion: Motion
+    switch_on_frame: int | None = None  # off (colour 0, ambient only) before this frame
 
 
 @dataclass
@@ -236,6 +273,7 @@ class Scene:
     source: Any = None  # the file path or "<dict>"
     raw: dict[str, Any] = field(default_factory=dict)
     _rc_cache: tuple[int, Any] | None = None
+    events: list[tuple[int, str]] = field(default_factory=list)  # [scene] events: (frame, kind)
 
     # {{{ loading
 
@@ -249,7 +287,7 @@ class Scene:
         root = Table(data, file)
         root.reject_unknown({"scene", "camera", "objects", "lights"})
         head = root.table("scene", default={}) or Table({}, file, "scene")
-        head.reject_unknown({"name", "background", "ambient", "dynamic_shading"})
+        head.reject_unknown({"name", "background", "ambient", "dynamic_shading", "events"})
         cam_t = root.table("camera")
         camera = Scene.parse_camera(cam_t)
         objects = []
@@ -268,10 +306,12 @@ class Scene:
             s = ot.num("scale", default=1.0, lo=1e-9)
             rest[:3, :3] = euler_matrix(ot.vec("rotate_deg", 3, default=[0, 0, 0])) * s
             rest[:3, 3] = ot.vec("translate", 3, default=[0, 0, 0])
+            mesh = load_mesh(ot.str("mesh"), ot, base)
+            _check_object_range(ot, mat, params, mesh, s)
             objects.append(
                 SceneObject(
                     name=ot.str("name", default=f"object{len(objects)}"),
-                    mesh=load_mesh(ot.str("mesh"), ot, base),
+                    mesh=mesh,
                     material=mat,
                     params=params,
                     rest=rest,
@@ -280,16 +320,21 @@ class Scene:
             )
         lights = []
         for lt in root.list_of_tables("lights", default=[]):
-            lt.reject_unknown({"position", "color", "motion"})
+            lt.reject_unknown({"position", "color", "motion", "switch_on_frame"})
+            if np.abs(lt.vec("color", 3, default=[1, 1, 1])).max() > MAX_PARAM:
+                raise WorkbenchError(f"must lie within ±{MAX_PARAM:g}", file=file, field=lt.path("color"))
             lights.append(
                 Light(lt.vec("position", 3), lt.vec("color", 3, default=[1, 1, 1]),
-                      Motion.parse(lt.table("motion", default=None), "light"))
+                      Motion.parse(lt.table("motion", default=None), "light"),
+                      lt.int("switch_on_frame", lo=0) if lt.has("switch_on_frame") else None)
             )
         if len(lights) > 1:
             raise WorkbenchError("at most one light is supported", file=file, field="lights")
         if not lights:  # a headlight-free default: one white light above the camera
             lights.append(Light(camera.eye + np.array([0.0, 2.0, 0.0]), np.ones(3), Motion("light", "static", {})))
         bg = head.vec("background", 3, default=[0.05, 0.05, 0.08])
+        if np.abs(bg).max() > MAX_PARAM:  # kernels hold colours in float32
+            raise WorkbenchError(f"must lie within ±{MAX_PARAM:g}", file=file, field=head.path("background"))
         scene = Scene(
             name=head.str("name", default=Path(str(file)).stem),
             objects=objects,
@@ -302,6 +347,9 @@ class Scene:
         )
         if head.has("dynamic_shading"):
             scene._dynamic_override = head.bool("dynamic_shading")
+        for et in head.list_of_tables("events", default=[]):
+            et.reject_unknown({"frame", "kind"})
+            scene.events.append((et.int("frame", lo=0), et.str("kind", choices=EVENT_KINDS)))
         return scene
 
     @staticmethod
@@ -325,29 +373,46 @@ class Scene:
                     self.ambient, self.source, data)
         if hasattr(self, "_dynamic_override"):
             out._dynamic_override = self._dynamic_override
+        out.events = list(self.events)
         return out
 
     # }}}
 
     # {{{ frame t as a pure function
 
+    def _in_range(self, p: np.ndarray, t: float, what: str, field_name: str) -> np.ndarray:
+        """A position at frame t, refused (one-line error) where float32 kernels cannot represent it."""
+        if not (np.all(np.isfinite(p)) and float(np.abs(p).max()) <= MAX_COORD):
+            raise WorkbenchError(f"{what} leaves the representable range at frame {t:g} "
+                                 f"(|coordinate| at most {MAX_COORD:g})", file=self.source, field=field_name)
+        return p
+
     def object_to_world(self, o: int, t: float) -> np.ndarray:
         obj = self.objects[o]
         if obj.motion.type == "rotate":
             # `rotate` spins the object about its own (object-space) center: conjugate by the rest pose.
-            return obj.rest @ obj.motion.rigid(t)
-        return obj.motion.rigid(t) @ obj.rest
+            m = obj.rest @ obj.motion.rigid(t)
+        else:
+            m = obj.motion.rigid(t) @ obj.rest
+        self._in_range(m[:3, 3], t, f"object '{obj.name}'", f"objects[{o}].motion")
+        return m
 
     def light_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         light = self.lights[0]
         m = light.motion.rigid(t)
-        return m[:3, :3] @ light.position + m[:3, 3], light.color
+        pos = self._in_range(m[:3, :3] @ light.position + m[:3, 3], t, "the light", "lights[0].position")
+        if light.switch_on_frame is not None and t < light.switch_on_frame:
+            return pos, np.zeros(3)  # not switched on yet: ambient only
+        return pos, light.color
 
     def view(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(world->camera 3×4 in OpenCV axes: x right, y down, z forward; eye position)."""
         c = self.camera
         eye, target, up = c.motion.camera(t, c.eye, c.target, c.up)
+        self._in_range(eye, t, "the camera", "camera.eye")
         fwd = target - eye
+        if not np.linalg.norm(fwd) >= 1e-9:  # also NaN
+            raise WorkbenchError(f"eye and target coincide at frame {t:g}", file=self.source, field="camera.target")
         fwd = fwd / np.linalg.norm(fwd)
         right = np.cross(fwd, up)
         nr = np.linalg.norm(right)
@@ -403,7 +468,7 @@ class Scene:
         """Does shading at a fixed surface point change over time (§6)? Then residuals are needed."""
         if hasattr(self, "_dynamic_override"):
             return bool(self._dynamic_override)
-        if any(not light.motion.is_static for light in self.lights):
+        if any(not light.motion.is_static or light.switch_on_frame is not None for light in self.lights):
             return True
         if any(not o.motion.is_static for o in self.objects):
             return True  # a moving object turns under a fixed light

@@ -79,7 +79,10 @@ class Table:
         v = self._get(key, default)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise self._err(key, f"must be a number, got {type(v).__name__}")
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:  # a JSON integer beyond float range
+            raise self._err(key, "must be finite") from None
         if not math.isfinite(v):
             raise self._err(key, "must be finite")
         if lo is not None and v < lo:
@@ -104,7 +107,10 @@ class Table:
         ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
         if not ok:
             raise self._err(key, f"must be a list of {n} numbers")
-        a = np.asarray(v, np.float64)
+        try:
+            a = np.asarray(v, np.float64)
+        except OverflowError:  # a JSON integer beyond float range
+            raise self._err(key, "must be finite") from None
         if not np.all(np.isfinite(a)):
             raise self._err(key, "must be finite")
         if nonzero and not np.any(a):
@@ -114,6 +120,8 @@ class Table:
     def table(self, key: str, default: Any = _MISSING) -> "Table | None":
         v = self._get(key, default)
         if v is None:
+            if default is _MISSING:  # a JSON null where a table is required
+                raise self._err(key, "must be a table, got null")
             return None
         if not isinstance(v, dict):
             raise self._err(key, "must be a table")

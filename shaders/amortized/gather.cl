@@ -104,6 +104,9 @@ FM_INLINE float8 halves_to_float8(uint8 u) {
 // acc[0..3] (r, g, b, w planes);
 // returns the bits of the lanes that passed. The fetch is bilinear_half4_min_depth (fetch.cl):
 // the depth test uses the interpolated depth, and a zero-depth texel of nonzero weight fails.
+FM_INLINE uint finish_reconstruct8(int8 on, uint live, float8 md, float8* v, float8 Z, float8 w, float depth_tol,
+                                   float8* acc);
+
 FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int lanes_on,
                          __global const float4* intr, int width, int height,
                          __global const half* r_buffers, int npx, float depth_tol, float8* acc) {
@@ -142,11 +145,30 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     // every lane reads (lanes off are masked below).
     __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)k * npx * 4);
     UL8 ta, tb, tc, td;
+    float8 v[4], md;
+    // Nearest sampling: with r <= 1/2 one of each pair of tent weights is 0 (paper §5.1: under
+    // panning each buffer "effectively undergoes nearest-sampling"), so o_k is 0 or 1 and the
+    // bilinear fetch lands on a texel (bfx = bfy = 0). When it does for every live lane, texel a
+    // alone gives the same bits (a + (b - a) * 0 = a, and the min depth is a's): one load and
+    // one half conversion per channel instead of four. Step 2 (r = r_k, ~1/2 without zoom) takes
+    // this path almost always; step 3 (2 r_k) almost never.
+    I8 on_texel;
+    on_texel.v = (bfx == 0.0f) & (bfy == 0.0f);
+    uint exact = 0;
+#pragma unroll
+    for (int j = 0; j < NL; ++j) exact |= on_texel.s[j] ? 1u << j : 0u;
+    if ((exact & live) == live) {
+#pragma unroll
+        for (int j = 0; j < NL; ++j) ta.s[j] = ub[i00.s[j]];
+#pragma unroll
+        for (int c = 0; c < 4; ++c) v[c] = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
+        md = v[3];
+        return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc);
+    }
 #pragma unroll
     for (int j = 0; j < NL; ++j) {
         ta.s[j] = ub[i00.s[j]]; tb.s[j] = ub[i01.s[j]]; tc.s[j] = ub[i10.s[j]]; td.s[j] = ub[i11.s[j]];
     }
-    float8 v[4], md;
 #pragma unroll
     for (int c = 0; c < 4; ++c) {
         float8 a = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
@@ -162,6 +184,12 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
             md = (bfx > 0.0f && bfy > 0.0f) ? min8(md, d) : md;
         }
     }
+    return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc);
+}
+
+// The depth and frustum verdict of reconstruct8's lanes and their accumulation into acc.
+FM_INLINE uint finish_reconstruct8(int8 on, uint live, float8 md, float8* v, float8 Z, float8 w, float depth_tol,
+                                   float8* acc) {
     int8 pass = on & (md > 0.0f) & (abs8(Z - v[3]) <= depth_tol * abs8(Z));
     I8 ps;
     ps.v = pass;

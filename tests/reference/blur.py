@@ -1,126 +1,14 @@
-"""NumPy helpers to measure blur and drift the way the paper does (Fig. 3, Fig. 6, eq. 11).
-
-Reference images of eq. 2 with a Gaussian filter of any σ are computed deterministically, not by
-Monte Carlo: the shader is point-sampled on a fine grid of spacing 1/ss pixel that contains
-every pixel center (screen x_j = x0 + j/ss with x0 = 0.5 − margin), over the image plus a
-margin, and the Gaussian-weighted sums of the fine samples (truncated at 4σ, weights
-normalized) are taken at the pixel centers. The same fine image serves every σ, so the
-references differ only by their filter (the quadrature error of the grid is common to all).
-
-    (S * G_σ)(p) ≈ Σ_j G_σ(x_j − p) S(x_j) / Σ_j G_σ(x_j − p)
-
-`best_sigma` picks the σ of the highest PSNR (Fig. 3), `predicted_sigma_bilinear` is eq. 11, and
-`lk_shift` measures the sub-pixel translation of an image against a reference (Fig. 6 drift).
-"""
+"""The blur and drift measurements (Fig. 3, Fig. 6, eq. 11) now live in workbench/blur.py, so that
+`workbench figures` can use them; this name is kept for the tests that import `reference.blur`."""
 
 from __future__ import annotations
 
-import numpy as np
-from scipy import ndimage
+from workbench.blur import (
+    best_sigma,
+    fine_image,
+    gaussian_references,
+    lk_shift,
+    predicted_sigma_bilinear,
+)
 
-
-def fine_image(r, t: int, ss: int = 8, margin: int = 8) -> np.ndarray:
-    """(ss·(H + 2m) − ss + 1, ss·(W + 2m) − ss + 1, 3) point samples of frame t on the fine grid.
-
-    Fine sample (j, i) lies at screen (0.5 − m + i/ss, 0.5 − m + j/ss); pixel (y, x)'s center is
-    fine sample (ss·(y + m), ss·(x + m)).
-    """
-    h, w = r.height, r.width
-    nx = ss * (w + 2 * margin - 1) + 1
-    ny = ss * (h + 2 * margin - 1) + 1
-    xs = 0.5 - margin + np.arange(nx) / ss
-    ys = 0.5 - margin + np.arange(ny) / ss
-    out = np.empty((ny, nx, 3), np.float32)
-    rows = max(1, 400_000 // nx)  # bounded batches: a few hundred thousand rays at a time
-    for j0 in range(0, ny, rows):
-        yy, xx = np.meshgrid(ys[j0 : j0 + rows], xs, indexing="ij")
-        px = np.stack([xx, yy], axis=-1).astype(np.float32)
-        _, s = r.sample(t, px)
-        out[j0 : j0 + rows] = s.get().reshape(px.shape[0], nx, 4)[..., :3]
-    r.take_counts()
-    r.gpu.take_timings()
-    return out
-
-
-def _gaussian_matrix(n_out: int, n_fine: int, sigma: float, ss: int, margin: int) -> np.ndarray:
-    """(n_out, n_fine) normalized 1-D Gaussian weights from the fine samples to the pixel centers."""
-    centers = ss * (np.arange(n_out) + margin)
-    d = (np.arange(n_fine)[None, :] - centers[:, None]) / (sigma * ss)
-    g = np.where(np.abs(d) <= 4.0, np.exp(-0.5 * d * d), 0.0)  # truncated at 4σ
-    return g / g.sum(axis=1, keepdims=True)
-
-
-def gaussian_references(fine: np.ndarray, width: int, height: int, sigmas, ss: int = 8,
-                        margin: int = 8) -> np.ndarray:
-    """(len(sigmas), H, W, 3): eq. 2 with Gaussian filters of std σ (pixels) at every pixel center.
-
-    The Gaussian is separable, so each reference is G_y · S · G_xᵀ per channel with the 1-D
-    weight matrices from the fine samples to the pixel centers (normalized: a constant stays
-    constant whatever σ).
-    """
-    ny, nx = fine.shape[:2]
-    out = np.empty((len(sigmas), height, width, 3), np.float64)
-    f = fine.astype(np.float64)
-    for n, s in enumerate(sigmas):
-        if 4.0 * s > margin:
-            raise ValueError(f"sigma {s} needs a margin of at least {4 * s} px")
-        gx = _gaussian_matrix(width, nx, s, ss, margin)
-        gy = _gaussian_matrix(height, ny, s, ss, margin)
-        tmp = np.einsum("xj,ijc->ixc", gx, f, optimize=True)  # (ny, W, 3)
-        out[n] = np.einsum("yi,ixc->yxc", gy, tmp, optimize=True)
-    return out
-
-
-def best_sigma(img: np.ndarray, refs: np.ndarray, sigmas: np.ndarray, mask: np.ndarray) -> tuple[float, np.ndarray]:
-    """(σ of the highest PSNR against img over the masked pixels, MSE per σ).
-
-    The grid minimum is refined by the vertex of the parabola through it and its neighbours
-    (PSNR is monotone in MSE, so the best PSNR is the least MSE).
-    """
-    d = refs[:, mask] - img[mask][None]
-    mse = np.mean(d**2, axis=(1, 2))
-    k = int(np.argmin(mse))
-    if 0 < k < len(sigmas) - 1:
-        x = sigmas[k - 1 : k + 2]
-        y = mse[k - 1 : k + 2]
-        a, b, _ = np.polyfit(x, y, 2)
-        if a > 0:
-            return float(np.clip(-b / (2 * a), x[0], x[2])), mse
-    return float(sigmas[k]), mse
-
-
-def predicted_sigma_bilinear(v: tuple[float, float], alpha: float, sigma_g2: float = 1.0 / 12.0) -> float:
-    """σ_v of eq. 11: sqrt(σ_G² + (1 − α)/α · (v_x(1 − v_x) + v_y(1 − v_y)) / 2), v the fractional velocity."""
-    vx, vy = (float(c) - np.floor(c) for c in v)
-    return float(np.sqrt(sigma_g2 + (1 - alpha) / alpha * (vx * (1 - vx) + vy * (1 - vy)) / 2))
-
-
-def lk_shift(img: np.ndarray, ref: np.ndarray, mask: np.ndarray, prefilter: float = 0.0,
-             iters: int = 8) -> np.ndarray:
-    """(dx, dy): the sub-pixel translation d with img(x) ≈ ref(x − d) over the mask (Lucas–Kanade).
-
-    Gauss–Newton on the luminance: ref is resampled at x − d with cubic splines, its gradient
-    taken by central differences; a few iterations converge for |d| under a pixel. With
-    `prefilter` > 0 both images are first blurred by a Gaussian of that std (pixels): the
-    estimate then rests on the low frequencies, where the phase of a blur kernel is −ω·μ with μ
-    its mean offset, so it measures the kernel's first moment even when the kernel is skewed
-    (a skewed kernel moves the phase of the high frequencies by other amounts).
-    """
-    lum_i = img.mean(axis=-1).astype(np.float64)
-    lum_r = ref.mean(axis=-1).astype(np.float64)
-    if prefilter > 0:
-        lum_i = ndimage.gaussian_filter(lum_i, prefilter, mode="nearest")
-        lum_r = ndimage.gaussian_filter(lum_r, prefilter, mode="nearest")
-    d = np.zeros(2)
-    yy, xx = np.mgrid[0 : lum_r.shape[0], 0 : lum_r.shape[1]].astype(np.float64)
-    for _ in range(iters):
-        warped = ndimage.map_coordinates(lum_r, [yy - d[1], xx - d[0]], order=3, mode="nearest")
-        gy, gx = np.gradient(warped)
-        e = (lum_i - warped)[mask]
-        # img - ref(x - d - δ) ≈ e + ∇ref·δ  =>  least squares δ = -(JᵀJ)⁻¹ Jᵀ e with J = ∇ref
-        jac = np.stack([gx[mask], gy[mask]], axis=1)
-        delta = np.linalg.solve(jac.T @ jac, -jac.T @ e)
-        d = d + delta
-        if np.max(np.abs(delta)) < 1e-4:
-            break
-    return d
+__all__ = ["best_sigma", "fine_image", "gaussian_references", "lk_shift", "predicted_sigma_bilinear"]

@@ -68,6 +68,7 @@ class ImageView:
         self.actor = vtkImageActor()
         self.actor.GetMapper().SetInputData(self.image)
         self.actor.InterpolateOff()  # pixel-exact
+        self.actor.GetMapper().BorderOn()  # edge pixels whole: without it the image spans centre to centre
         self.renderer = vtkRenderer()
         self.renderer.AddActor(self.actor)
         self.renderer.SetBackground(0.12, 0.12, 0.14)
@@ -80,6 +81,7 @@ class ImageView:
         self.inset_actor = vtkImageActor()
         self.inset_actor.GetMapper().SetInputData(self.image)
         self.inset_actor.InterpolateOff()
+        self.inset_actor.GetMapper().BorderOn()
         self.inset = vtkRenderer()
         self.inset.SetLayer(1)
         self.inset.InteractiveOff()

@@ -365,6 +365,42 @@ def run_window(session: Session, screenshot: Path | None = None, frame: int | No
     return 0
 
 
+def measure_fps(session: Session, frames: int) -> str:
+    """Frames per second of the window with every method of the session on: from asking for `frames`
+    frames to all of them shown (the ground truth renders beside, as in use), and the passes that
+    dominate a frame (median ms over the frames, summed over methods)."""
+    import statistics
+    import time
+
+    app = qt_app()
+    w = WorkbenchWindow(session)
+    w.show()
+    w.go(session.start)
+    if not w.wait_for(session.start, timeout_s=600):
+        raise WorkbenchError("the first frame did not render", field="--measure-fps")
+    last = min(session.start + frames, w.model.last)
+    t0 = time.perf_counter()
+    w.go(last)
+    deadline = time.perf_counter() + 1800
+    while not all(w.model.ready(t) for t in range(session.start, last + 1)) and time.perf_counter() < deadline:
+        app.processEvents(QtCore.QEventLoop.AllEvents, 20)
+        w._render()  # every arriving frame is drawn, as while playing
+    dt = time.perf_counter() - t0
+    n = last - session.start
+    passes: dict[str, list[float]] = {}
+    for k in w.model.keys:
+        for t in range(session.start + 1, last + 1):
+            for name, ms in w.model.outputs[k][t].ms.items():
+                passes.setdefault(f"{k} {name}", []).append(ms)
+    med = sorted(((statistics.median(v), name) for name, v in passes.items()), reverse=True)
+    total = sum(m for m, _ in med)
+    w.close()
+    top = ", ".join(f"{name} {m:.1f} ms ({100 * m / total:.0f}%)" for m, name in med[:4])
+    return (f"{session.size[0]}x{session.size[1]}, {len(w.model.keys)} methods ({', '.join(w.model.keys)}): "
+            f"{n} frames in {dt:.1f} s = {n / dt:.2f} frames/s; GPU passes per frame {total:.0f} ms, "
+            f"largest: {top}")
+
+
 def run_replay_window(recording: Any, screenshot: Path | None = None, frame: int | None = None) -> int:
     """`workbench replay RECORDING`: the recorded frames in the same window; nothing re-rendered."""
     from workbench.gui.sources import RecordingSource

@@ -178,13 +178,15 @@ class AmortizedSupersampling(Method):
         fail = self.fail.get()
         self._fail_host = fail
         base = np.full(n, -1, np.int32)
-        if self.params["adaptive"] == "off" or not fail.any():
+        failing = np.flatnonzero(fail) if self.params["adaptive"] == "on" else ()
+        if not len(failing):
             return g.zeros((1, 4), np.float32), g.to_device(base)
-        bits = ((fail[:, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
-        pix, kk = np.nonzero(bits)  # pixel order, then k ascending: the order "update" reads them in
-        counts = _POPCOUNT[fail]
-        starts = np.cumsum(counts) - counts
-        base[counts > 0] = starts[counts > 0]
+        # Only the failing pixels (a few percent) are expanded into (pixel, k) pairs.
+        bits = ((fail[failing, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
+        rows, kk = np.nonzero(bits)  # pixel order, then k ascending: the order "update" reads them in
+        pix = failing[rows]
+        counts = _POPCOUNT[fail[failing]]
+        base[failing] = np.cumsum(counts) - counts
         jitter = rng.gaussian(self.seed, "amortized-extra", t, (len(pix), 2), SIGMA_JITTER)
         pos = centers.reshape(-1, 2)[pix] + PHI[kk] + jitter
         _, extra = r.sample(t, pos.astype(np.float32))

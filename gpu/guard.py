@@ -1,0 +1,128 @@
+"""The kernel guard: in debug runs, every buffer a pass writes is checked for NaN and Inf.
+
+On when the environment has WORKBENCH_DEBUG=1 (read at import) or after `enable()` (the CLI's
+`workbench run --debug`, the stress tests). `GpuContext.run` calls `check()` after each launch
+only while `ACTIVE` is true, so a run without the guard pays one attribute test per launch.
+
+Which buffers a pass writes is read from its kernel's signature in the program source: every
+`__global` pointer that is not `const` (our kernels name them `rw_*`, STYLE.md). Only floating
+point element types are checked (float, floatN, half, halfN); integer buffers cannot hold NaN.
+After the launch each written buffer is copied back whole and tested with `np.isfinite`; the
+first offending pass raises `NonFiniteOutput` naming the pass, the kernel, the argument, how many
+values are bad and the first bad item, so a NaN is caught where it is made, not where it shows.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pyopencl as cl
+import pyopencl.array as cla
+
+ACTIVE: bool = os.environ.get("WORKBENCH_DEBUG", "").strip() not in ("", "0")
+
+# Element types a written buffer is checked as: (NumPy scalar type, lanes per item).
+_FLOAT_TYPES = {"float": np.float32, "half": np.float16, "double": np.float64}
+
+
+class NonFiniteOutput(RuntimeError):
+    """A kernel wrote NaN or Inf: a bug in a pass (or in what it was fed), never bad user input."""
+
+
+@dataclass(frozen=True)
+class KernelArg:
+    index: int
+    name: str
+    base: str  # element scalar type: float, half, uchar, ...
+    lanes: int  # 1 for float, 4 for float4
+    written: bool  # a non-const __global pointer
+
+
+def enable(on: bool = True) -> None:
+    global ACTIVE
+    ACTIVE = bool(on)
+
+
+@contextmanager
+def enabled(on: bool = True) -> Iterator[None]:
+    """The guard on (or off) inside the block, as it was afterwards."""
+    global ACTIVE
+    before = ACTIVE
+    ACTIVE = bool(on)
+    try:
+        yield
+    finally:
+        ACTIVE = before
+
+
+# {{{ kernel signatures
+
+_SIGNATURES: dict[tuple[int, str], list[KernelArg]] = {}
+_TYPE = re.compile(r"^(?P<base>[a-z]+?)(?P<lanes>2|3|4|8|16)?$")
+
+
+def parse_signature(source: str, kernel_name: str) -> list[KernelArg]:
+    """The arguments of `__kernel void kernel_name(...)` in OpenCL C source (comments removed)."""
+    src = re.sub(r"//[^\n]*|/\*.*?\*/", " ", source, flags=re.DOTALL)
+    m = re.search(r"__kernel\s+void\s+" + re.escape(kernel_name) + r"\s*\(([^)]*)\)", src)
+    if m is None:
+        raise NonFiniteOutput(f"kernel guard: no signature of '{kernel_name}' in its program source")
+    out = []
+    for i, decl in enumerate(p.strip() for p in m.group(1).split(",")):
+        words = decl.replace("*", " * ").split()
+        name = words[-1]
+        pointer = "*" in words
+        is_global = "__global" in words or "global" in words
+        types = [w for w in words[:-1] if w not in ("__global", "global", "const", "*", "restrict", "__restrict",
+                                                       "volatile", "unsigned")]
+        tm = _TYPE.match(types[0]) if types else None
+        base, lanes = (tm.group("base"), int(tm.group("lanes") or 1)) if tm else ("?", 1)
+        const = "const" in words[: words.index("*")] if pointer else True
+        out.append(KernelArg(i, name, base, lanes, pointer and is_global and not const))
+    return out
+
+
+def _signature(kernel: cl.Kernel) -> list[KernelArg]:
+    prg = kernel.program
+    key = (prg.int_ptr, kernel.function_name)
+    sig = _SIGNATURES.get(key)
+    if sig is None:
+        sig = parse_signature(prg.get_info(cl.program_info.SOURCE), kernel.function_name)
+        _SIGNATURES[key] = sig
+    return sig
+
+
+# }}}
+
+
+def check(queue: cl.CommandQueue, pass_name: str, kernel: cl.Kernel, args: tuple[Any, ...],
+          source_name: str | None = None) -> None:
+    """Raise NonFiniteOutput if the launch just queued wrote NaN or Inf to any float buffer."""
+    sig = _signature(kernel)
+    for a in sig:
+        if not a.written or a.base not in _FLOAT_TYPES or a.index >= len(args):
+            continue
+        buf = args[a.index]
+        if isinstance(buf, cla.Array):
+            buf = buf.base_data if buf.offset else buf.data
+        if not isinstance(buf, cl.Buffer):
+            continue
+        dtype = np.dtype(_FLOAT_TYPES[a.base])
+        host = np.empty(buf.size // dtype.itemsize, dtype)
+        cl.enqueue_copy(queue, host, buf)  # blocking, after the kernel (in-order queue)
+        bad = ~np.isfinite(host)
+        if bad.any():
+            first = int(np.argmax(bad))
+            n_nan = int(np.count_nonzero(np.isnan(host)))
+            where = f"{source_name}:{kernel.function_name}" if source_name else kernel.function_name
+            raise NonFiniteOutput(
+                f"kernel guard: pass '{pass_name}' ({where}) wrote {int(bad.sum())} non-finite values "
+                f"({n_nan} NaN, {int(bad.sum()) - n_nan} Inf) to '{a.name}' ({a.base}{a.lanes if a.lanes > 1 else ''}), "
+                f"first at item {first // a.lanes} lane {first % a.lanes}: {host[first]}"
+            )

@@ -1,0 +1,216 @@
+"""`workbench bench` (issue 6): knob sweeps as settings in one interleaved run, repeats with medians,
+per-pass columns, flicker, CSV + Markdown, charts with the Pareto front, the profile and the shader rate.
+
+Everything at 32×24, 3 frames, 16-sample ground truth; no test asserts a speed.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from conftest import BRICK_PAN, SESSIONS, TINY
+
+from workbench import bench
+from workbench.cli import main
+from workbench.session import load
+
+TINY_BENCH = ["--size", "32x24", "--frames", "3", "--quality-every", "2", "--gt-samples", "16", "--quiet"]
+
+
+def tiny_session(path=BRICK_PAN, methods=("noaa", "ss2", "amortized")):
+    s = load(path)
+    s.size, s.frames, s.quality_every, s.gt_samples = (32, 24), 3, 2, 16
+    s.methods = list(methods)
+    return s
+
+
+# {{{ settings
+
+
+def test_settings_sweep_each_knob():
+    """Each method at the session's parameters first, then its knob's other values; ssN brings n = 2, 3, 4;
+    τ_ε is swept only where shading changes over time (otherwise there is no residual to threshold)."""
+    s = tiny_session(methods=("noaa", "jittered", "ss3", "amortized"))
+    sets = bench.settings(s)
+    labels = [x.label for x in sets]
+    assert labels[:2] == ["noaa", "jittered"] and [x for x in labels if x.startswith("ss")] == ["ss2", "ss3", "ss4"]
+    assert sum(x.key == "jittered" for x in sets) == 1 + sum(a != 0.2 for a in bench.SWEEPS["jittered"]["alpha"])
+    taus = [x.param_dict["tau_b"] for x in sets if x.key == "amortized" and "tau_b" in x.param_dict]
+    assert sorted(taus) == sorted(bench.SWEEPS["amortized"]["tau_b"])
+    assert not any("tau_e" in x.label for x in sets), "brick pan has static shading"
+    assert [x.label for x in sets if x.is_default] == ["noaa", "jittered", "ss2", "ss3", "ss4", "amortized"]
+    assert len(set(labels)) == len(labels)
+    assert [x.label for x in bench.settings(s, sweep=False)] == list(s.methods)
+    dyn = tiny_session(SESSIONS / "moving_light.toml", methods=("amortized",))
+    assert dyn.scene.dynamic_shading
+    assert {x.label for x in bench.settings(dyn)} >= {f"amortized tau_e={v:g}" for v in (0.005, 0.01, 0.05)}
+    dyn.params["amortized"] = {"residual": "off"}
+    assert not any("tau_e" in x.label for x in bench.settings(dyn)), "residual off: τ_ε does nothing"
+    s.params["amortized"] = {"residual": "on"}
+    assert any("tau_e" in x.label for x in bench.settings(s)), "residual forced on: τ_ε is a knob"
+
+
+def test_settings_keep_session_params():
+    """A sweep changes only its knob: the session's other parameters stay in every setting of that method."""
+    s = tiny_session(methods=("amortized",))
+    s.params["amortized"] = {"order": "round_robin", "tau_b": 0.3}
+    sets = bench.settings(s)
+    assert sets[0].param_dict == {"order": "round_robin", "tau_b": 0.3}
+    assert all(x.param_dict["order"] == "round_robin" for x in sets)
+    assert "amortized tau_b=0.3" not in [x.label for x in sets], "the session's own value is the default row"
+
+
+# }}}
+
+
+# {{{ one tiny bench, every output
+
+
+@pytest.fixture(scope="module")
+def tiny_bench(tmp_path_factory, gpu):
+    out = tmp_path_factory.mktemp("bench")
+    rc = main(["bench", str(BRICK_PAN), *TINY_BENCH, "--methods", "noaa,jittered,ss2,amortized", "--repeats", "2",
+               "--out", str(out)])
+    assert rc == 0
+    with open(out / "bench.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return out, rows
+
+
+def test_bench_rows_per_setting(tiny_bench):
+    """bench.csv has one row per setting (the sweeps included), repeats = 2, deterministic quality, and
+    every figure the issue asks for: PSNR, SSIM, flicker, ms per frame and per pass, evals, bytes, ratios."""
+    _, rows = tiny_bench
+    s = tiny_session(methods=("noaa", "jittered", "ss2", "amortized"))
+    assert [r["method"] for r in rows] == [x.label for x in bench.settings(s)]
+    for col in ("psnr", "ssim", "flicker", "ms_per_frame", "wall_ms_per_frame", "ms_shade", "ms_raycast",
+                "evals_per_pixel", "state_bytes_per_pixel", "ms_vs_noaa", "ms_vs_ss4"):
+        assert all(r[col] != "" for r in rows), col
+    assert {r["repeats"] for r in rows} == {"2"} and {r["deterministic"] for r in rows} == {"True"}
+    by = {r["method"]: r for r in rows}
+    assert float(by["noaa"]["ms_vs_noaa"]) == 1 and float(by["ss4"]["ms_vs_ss4"]) == 1
+    assert {float(by[k]["evals_per_pixel"]) for k in ("noaa", "ss2", "ss3", "ss4")} == {1, 4, 9, 16}
+    for r in rows:  # the pass columns of a setting add up to its frame time (medians of sums ≈ sums of medians)
+        passes = sum(float(v) for k, v in r.items() if k.startswith("ms_") and k[3:] in bench.PASS_ORDER and v)
+        assert passes == pytest.approx(float(r["ms_per_frame"]), rel=0.35), r["method"]
+        assert float(r["ms_min_run"]) <= float(r["ms_per_frame"]) <= float(r["ms_max_run"])
+    assert by["amortized"]["ms_gather"] and not by["noaa"]["ms_gather"]
+    assert float(by["amortized"]["state_bytes_per_pixel"]) == 34
+
+
+def test_bench_quality_follows_the_setting(tiny_bench):
+    """The sweep really changes the method: jittered's α settings give different PSNRs and flicker, and the
+    per-session summary records each label's parameters."""
+    out, rows = tiny_bench
+    jit = [r for r in rows if r["key"] == "jittered"]
+    assert len({r["psnr"] for r in jit}) == len(jit) and len({r["flicker"] for r in jit}) == len(jit)
+    summary = json.loads((out / "brick_pan" / "summary.json").read_text())
+    assert summary["methods"]["jittered alpha=0.05"]["params"]["alpha"] == 0.05
+    assert summary["methods"]["amortized tau_b=0.1"]["params"]["tau_b"] == 0.1
+    assert summary["repeats"] == 2 and summary["deterministic"] is True
+
+
+def test_bench_markdown_and_chart(tiny_bench):
+    """bench.md holds the table, the bar lines (Pareto, 8× ss4, 1.5× noaa), the per-pass profile and the
+    shader rate; the chart is a real, non-blank PNG."""
+    import matplotlib.image as mpimg
+
+    out, _ = tiny_bench
+    md = (out / "bench.md").read_text()
+    assert "| brick_pan | amortized tau_b=0.1 |" in md
+    assert "Pareto front" in md and "faster than ss4" in md and "noaa's frame time" in md
+    assert "## Per-pass profile" in md and "| brick_pan | amortized | gather |" in md
+    assert "## Shader evaluation rate" in md and "plain loop" in md
+    img = mpimg.imread(out / "brick_pan_chart.png")
+    assert img.shape[0] > 300 and img.shape[1] > 600 and img[..., :3].std() > 0.05
+    assert not list(out.glob(".*.tmp"))
+
+
+# }}}
+
+
+def test_one_setting_alone_matches_the_interleaved_run(gpu):
+    """run_setting (the unit a worker gets) renders the same frames as the same setting inside the
+    interleaved run: methods share no state, so order and company do not change a pixel."""
+    s = tiny_session(methods=("noaa", "amortized"))
+    sets = bench.settings(s)[:3]  # noaa, amortized, amortized tau_b=0.1
+    together = bench.run_settings("brick_pan", s, sets, repeats=1, progress=False).runs[0].rows
+    alone = bench.run_setting(s, sets[2])
+    want = [(r.frame, r.psnr, r.ssim, r.flicker, r.evals_mean) for r in together if r.method == sets[2].label]
+    assert [(r.frame, r.psnr, r.ssim, r.flicker, r.evals_mean) for r in alone] == want
+    assert any(r.flicker is not None for r in alone), "flicker is measured (ground truth at t - 1 too)"
+
+
+def _row(method, key, psnr, ms, evals, **kw):
+    r = {"session": "s", "method": method, "key": key, "params": "", "psnr": psnr, "ms_per_frame": ms,
+         "evals_per_pixel": evals, "state_bytes_per_pixel": 34.0, "ms_vs_noaa": None, "ms_vs_ss4": None,
+         "wall_vs_noaa": None, "wall_vs_ss4": None}
+    r.update(kw)
+    return r
+
+
+def test_bars_pareto_and_speed():
+    """The Pareto bar fails exactly when another method is at least as cheap and as good (strictly one);
+    the speed bars read the ratios: 8× faster than ss4 and at most 1.5× noaa."""
+    rows = [_row("noaa", "noaa", 20, 10, 1), _row("ss4", "ss4", 30, 100, 16),
+            _row("amortized", "amortized", 28, 14, 1.1, ms_vs_noaa=1.4, ms_vs_ss4=0.14, wall_vs_noaa=1.6,
+                 wall_vs_ss4=0.1)]
+    lines = bench.bars(rows)
+    assert all(ln.startswith("PASS") for ln in lines if "Pareto" in ln)
+    assert any(ln.startswith("PASS") and "7.1x faster" not in ln and "10.0x faster" in ln for ln in lines)
+    assert any(ln.startswith("FAIL") and "7.1x faster than ss4" in ln for ln in lines)
+    assert any(ln.startswith("PASS") and "1.40x noaa" in ln for ln in lines)
+    assert any(ln.startswith("FAIL") and "1.60x noaa" in ln for ln in lines)
+    rows.append(_row("jittered alpha=0.1", "jittered", 28, 12, 1))  # cheaper and as good: dominates
+    lines = bench.bars(rows)
+    assert next(ln for ln in lines if "Pareto" in ln and ln.startswith("FAIL")).endswith(
+        "(dominated by jittered alpha=0.1)")
+    assert any("evals per pixel" in ln and ln.startswith("FAIL") for ln in lines)
+    assert bench.dominated_by((1.0, 5.0), [(1.0, 5.0)]) == [], "an equal point does not dominate"
+
+
+def test_plain_shade_rate(gpu, brick_pan):
+    """The plain loop shades one frame of surface records with the real shade kernel; every work-group size
+    tried gives the same colours as Renderer.shade, and the rates are positive."""
+    from conftest import renderer
+
+    from workbench.kernel_rate import plain_shade_rate
+
+    r = renderer(brick_pan, TINY, gpu)
+    res = plain_shade_rate(r, 0, launches=2, local_sizes=(8, 64))
+    assert res["samples"] == TINY[0] * TINY[1] and res["samples_per_s"] > 0
+    assert all(v["samples_per_s"] > 0 for v in res["by_local_size"].values())
+    surf = r.cast(0, r.pixel_centers())
+    want = r.shade(0, surf).get()
+    g = r.gpu
+    for local in (8, 64):
+        out = g.empty((surf.n, 4), np.float32)
+        items = -(-surf.n // 8)  # 8 samples per work-item
+        padded = -(-items // local) * local
+        g.run("shade", r.k_shade, (padded,), surf.p_obj, surf.n_obj, r.frame(0), r.d_material, r.d_params, out,
+              np.int32(surf.n), local_size=(local,))
+        np.testing.assert_array_equal(out.get(), want)
+    g.take_timings()
+
+
+def test_profile_command(tmp_path, capsys, gpu):
+    """`workbench bench --profile` writes the per-pass shares of noaa, ss4 and amortized, without ground truth."""
+    assert main(["bench", str(BRICK_PAN), "--size", "32x24", "--frames", "3", "--profile", "--quiet",
+                 "--out", str(tmp_path)]) == 0
+    md = (tmp_path / "profile.md").read_text()
+    assert "| brick_pan | amortized | gather |" in md and "| brick_pan | ss4 | shade |" in md
+    assert "host, outside passes" in md and "plain loop" in md
+    with open(tmp_path / "profile.csv", newline="") as fh:
+        assert [r["method"] for r in csv.DictReader(fh)] == ["noaa", "ss4", "amortized"]
+
+
+def test_bad_repeats(tmp_path, capsys):
+    """--repeats 0 is bad input: one line naming the option, exit 2, nothing written."""
+    out = tmp_path / "out"
+    assert main(["bench", str(BRICK_PAN), *TINY_BENCH, "--repeats", "0", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--repeats" in err[0]
+    assert not out.exists()
