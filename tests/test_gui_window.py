@@ -287,6 +287,10 @@ def test_replay_screenshot_headless(tmp_path):
                  str(tmp_path / "o"), "--quiet"]) == 0
     assert main(["replay", str(tmp_path / "r.zarr"), "--screenshot", str(tmp_path / "r.png"), "--frame", "2"]) == 0
     img = matplotlib.image.imread(tmp_path / "r.png")[..., :3]
+    from workbench.report import file_mode
+
+    for f in (tmp_path / "r.png", tmp_path / "o" / "summary.json"):  # atomic writes keep the usual mode
+        assert f.stat().st_mode & 0o777 == file_mode(), f
     rec = Recording(tmp_path / "r.zarr")
     want = (np.clip(rec.color("amortized", 2), 0, 1) * 255 + 0.5).astype(np.uint8) / 255.0
     got = img[LABEL_PX:LABEL_PX + H, W:2 * W]  # the second view: amortized

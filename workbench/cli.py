@@ -226,10 +226,15 @@ def _need_display() -> None:
                              "for a headless picture)", field="DISPLAY")
 
 
+DEFAULT_SESSION = Path(__file__).resolve().parent.parent / "sessions" / "brick_pan.toml"
+
+
 def cmd_gui(args: argparse.Namespace) -> int:
     from workbench import session as sessions
 
-    s = sessions.load(args.target)
+    if args.target is None and not DEFAULT_SESSION.exists():
+        raise WorkbenchError("no session given and the shipped default is not here", file=DEFAULT_SESSION)
+    s = sessions.load(args.target or DEFAULT_SESSION)
     _apply_overrides(s, args)
     if args.frame is not None and not s.start <= args.frame < s.start + s.frames:
         raise WorkbenchError(f"frame {args.frame} is outside {s.start}..{s.start + s.frames - 1}", field="--frame")
@@ -314,7 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--quiet", action="store_true")
     st.set_defaults(func=cmd_stability)
     gui = sub.add_parser("gui", help="the desktop workbench (VTK in Qt); --screenshot renders it offscreen")
-    gui.add_argument("target", help="session or scene file")
+    gui.add_argument("target", nargs="?", help="session or scene file (default: the shipped sessions/brick_pan.toml)")
     gui.add_argument("--screenshot", help="write the window at --frame to this PNG and exit (no display needed)")
     gui.add_argument("--frame", type=int)
     gui.add_argument("--window", action="store_true",

@@ -15,6 +15,13 @@ from workbench import stability
 from workbench.run import RunResult
 
 
+def file_mode() -> int:
+    """0666 less the umask: the mode a plain open() gives a new file."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write to a temp file beside `path`, then rename: readers never see half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -22,6 +29,7 @@ def write_atomic(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        os.chmod(tmp, file_mode())  # mkstemp makes 0600; the result gets the mode open() would give
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

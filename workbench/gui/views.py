@@ -294,4 +294,7 @@ class FrameViews:
         writer.SetFileName(tmp)
         writer.SetInputConnection(grab.GetOutputPort())
         writer.Write()
+        from workbench.report import file_mode
+
+        os.chmod(tmp, file_mode())
         os.replace(tmp, p)
