@@ -159,7 +159,9 @@ def test_scheduler_from_environment(monkeypatch):
 def test_worker_killed_mid_run(cluster, cache, gpu):
     """SIGKILL a worker while it runs a frame: its task is rerun elsewhere, the frames reported done
     are kept, and every frame ends complete and identical to one process."""
-    s = small_session(samples=64)  # ~0.3 s a frame here: long enough to be killed inside one
+    # 512 samples: about a second a frame even on an idle machine (64 took ~0.1 s idle, and then
+    # every frame could finish between two progress reports, leaving no busy worker to kill).
+    s = small_session(samples=512)
     frames = list(range(8))
     gt = GroundTruth(renderer(s.scene, s.size, gpu), samples=s.gt_samples, seed=s.seed)
     pids = cluster.run(os.getpid)

@@ -8,16 +8,25 @@ import pytest
 from conftest import BRICK_PAN
 
 from workbench import session as sessions
-from workbench.cli import main
 
 W, H = 64, 48
 
 
 @pytest.fixture(scope="module")
 def shot(tmp_path_factory):
+    # In a child process with no DISPLAY: the headless path (VTK through EGL) as a script meets it,
+    # and this process never mixes EGL with the GLX windows of test_gui_window.py (Mesa refuses
+    # shaders then).
+    import os
+    import subprocess
+    import sys
+
     out = tmp_path_factory.mktemp("gui") / "shot.png"
-    assert main(["gui", str(BRICK_PAN), "--size", f"{W}x{H}", "--gt-samples", "8", "--frame", "4",
-                 "--screenshot", str(out)]) == 0
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    p = subprocess.run([sys.executable, "-m", "workbench.cli", "gui", str(BRICK_PAN), "--size", f"{W}x{H}",
+                        "--gt-samples", "8", "--frame", "4", "--screenshot", str(out)], env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
     import matplotlib.image
 
     return matplotlib.image.imread(out)[..., :3]

@@ -51,9 +51,6 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise WorkbenchError("exists and is not a folder", field="--out")
-    from workbench.distributed import client_for
-
-    client = client_for(args.scheduler)  # None: all in this process; checked before anything is written
     renderer = None
     if args.device:
         from gpu.context import GpuContext, GpuError
@@ -63,6 +60,9 @@ def cmd_run(args: argparse.Namespace) -> int:
             renderer = Renderer(s.scene, *s.size, GpuContext(args.device))
         except GpuError as exc:
             raise WorkbenchError(str(exc), field="--device") from None
+    from workbench.distributed import client_for
+
+    client = client_for(args.scheduler)  # None: all in this process; checked before anything is written
     on_row, recorder, verify_colors, rec_in = None, None, {}, None
     if args.verify:
         from workbench.recording import Recording

@@ -271,8 +271,8 @@ def _gather(client, futures: dict, desc: str, progress: bool, on_result: Callabl
             if finished:
                 counts.running = counts.waiting = 0
             if polled or finished:
-                post = (f"running {counts.running}, failed {counts.failed}, retried {counts.retried}, "
-                        f"workers {counts.workers}")
+                post = (f"running {counts.running}, waiting {counts.waiting}, failed {counts.failed}, "
+                        f"retried {counts.retried}, workers {counts.workers}")
                 if post != getattr(bar, "postfix", None):  # redraw on change only: a log gets a line per change
                     bar.set_postfix_str(post)
                 if on_progress is not None:

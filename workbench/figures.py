@@ -16,10 +16,12 @@ plotted numbers, with the settings that produced them) atomically into the outpu
 | fig12  | PSNR over frames per method, the other scenes (§7)       | `run` of every other shipped session     |
 
 Sizes: `Config.default` is what `workbench figures` uses (session resolution 256×192, 256-sample
-ground truth, under 30 minutes on a shared 2-core machine); `Config.quick` is for tests (tiny
-images, few frames, 16-sample ground truth). `--size` sets the resolution of the scene figures
-(8–12); the charts of fig3 and fig6 keep their own sizes (their measurements are calibrated there).
-Ground truth is cached in $WORKBENCH_CACHE, shared with `workbench run` of the same session.
+ground truth; 12 min measured on the shared 2-core machine at load 2–6, to stay under 30 when busier);
+`Config.quick_config` is for tests (64×48, few frames, 16-sample ground truth). `--size` sets the
+resolution of the scene figures (8–12); the charts of fig3 and fig6 keep their own sizes (their
+measurements are calibrated there). Ground truth is cached in $WORKBENCH_CACHE and shared with
+`workbench run` of the same session (fig9 and fig10 measure frames that fig12 measures too).
+One tqdm bar runs over all steps, each weighted by its expected cost in shaded samples.
 """
 
 from __future__ import annotations
@@ -853,7 +855,9 @@ def _psnr_figure(fig_name: str, cfg: Config, out: Path, progress: Progress, titl
         ax.set_xlabel("frame")
         ax.set_ylabel("PSNR (dB)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6)
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(lo - 0.4 * (hi - lo), hi)  # room below the curves for the legend
+        ax.legend(fontsize=6, ncol=3, loc="lower center")
     for ax in axes.ravel()[len(names):]:
         ax.axis("off")
     fig.suptitle(title, fontsize=10)

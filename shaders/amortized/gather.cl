@@ -30,7 +30,9 @@
 // vload*/vstore*/vload_half* (private arrays are unions, halves are converted by halves_to_float8).
 // Lanes past the row's end compute on the last pixel and are not stored. Same operations in the
 // same order as the former one-pixel form; its outputs were matched bit for bit on the brick pan,
-// disocclusion and moving-light sessions.
+// disocclusion and moving-light sessions. A reconstruction whose live lanes all fetch exactly on a
+// texel (r <= 1/2: step 2 without zoom) reads one texel instead of four (reconstruct8); matched
+// bit for bit against the four-texel form on brick pan, brick zoom, disocclusion and moving light.
 
 #include "common/frame.cl"
 #include "common/fetch.cl"
