@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from workbench.methods.base import Method, Param
+from workbench.methods.jittered import JitteredReprojection
 
 
 def radical_inverse(i: int, base: int) -> float:
@@ -58,15 +59,9 @@ class TemporalAA(Method):
         "depth_tol": Param(0.01, "relative depth tolerance", lo=0.0, hi=1.0),
     }
 
-    def reset(self) -> None:
-        g, n = self.r.gpu, self.r.width * self.r.height
-        self.hist = [g.zeros((n * 4,), np.float16), g.zeros((n * 4,), np.float16)]  # ping-pong
-        self.fail = g.zeros((n,), np.uint8)
-        self.color = g.empty((n, 4), np.float32)
-        self.last_t: int | None = None
-
-    def state_bytes(self) -> int:
-        return sum(int(h.nbytes) for h in self.hist)
+    # The same state as jittered reprojection: one history (rgb + depth), half-float RGBA, ping-pong.
+    reset = JitteredReprojection.reset
+    state_bytes = JitteredReprojection.state_bytes
 
     def jitter(self, t: int) -> np.ndarray:
         return halton_offset(t, self.params["halton_period"], self.seed)
