@@ -8,7 +8,6 @@ Closing the window stops the render processes, mid-frame or not.
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import tempfile
@@ -423,6 +422,3 @@ def run_replay_window(recording: Any, screenshot: Path | None = None, frame: int
     w.close()
     return 0
 
-
-if os.environ.get("QT_QPA_PLATFORM") == "offscreen":  # pragma: no cover - a user setting, not ours
-    print("workbench: QT_QPA_PLATFORM=offscreen cannot draw VTK views; use a display or Xvfb", file=sys.stderr)
