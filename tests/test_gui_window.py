@@ -295,3 +295,14 @@ def test_replay_screenshot_headless(tmp_path):
     want = (np.clip(rec.color("amortized", 2), 0, 1) * 255 + 0.5).astype(np.uint8) / 255.0
     got = img[LABEL_PX:LABEL_PX + H, W:2 * W]  # the second view: amortized
     assert np.abs(got - want).max() < 1.5 / 255
+    # The same frame in the real window (this module's Xvfb), and a frame the recording lacks.
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "workbench.cli", "replay", str(tmp_path / "r.zarr"), "--window",
+                        "--screenshot", str(tmp_path / "w.png"), "--frame", "2"], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    win = matplotlib.image.imread(tmp_path / "w.png")[..., :3]
+    assert np.abs(win[LABEL_PX:LABEL_PX + H, W:2 * W] - want).max() < 1.5 / 255
+    assert main(["replay", str(tmp_path / "r.zarr"), "--screenshot", str(tmp_path / "x.png"), "--frame", "3"]) == 2
+    assert not (tmp_path / "x.png").exists()

@@ -194,6 +194,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from workbench.recording import Recording, replay_result
 
     rec = Recording(args.recording)
+    if args.frame is not None:
+        last = rec.start + min(rec.frames_done.values()) - 1
+        if not rec.start <= args.frame <= last:
+            raise WorkbenchError(f"frame {args.frame} is not in the recording (frames {rec.start}..{last})",
+                                 file=rec.path, field="--frame")
     if args.out is None:
         if args.screenshot and not args.window:
             from workbench.gui.app import WorkbenchApp

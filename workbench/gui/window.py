@@ -347,20 +347,25 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
 def run_window(session: Session, screenshot: Path | None = None, frame: int | None = None) -> int:
     """`workbench gui SESSION`: the window until closed; with a screenshot path, open it, render
     `frame`, write the views (through VTK: Qt cannot grab GL widgets) and close."""
+    qt_app()  # before any widget
+    return _open(WorkbenchWindow(session), screenshot, frame, "did not finish rendering in time", 300.0)
+
+
+def _open(w: WorkbenchWindow, screenshot: Path | None, frame: int | None, late: str, timeout_s: float) -> int:
     app = qt_app()
-    w = WorkbenchWindow(session)
     w.show()
     if screenshot is None:
         print(HELP)
         return app.exec()
-    t = session.start if frame is None else frame
+    t = w.session.start if frame is None else frame
     w.go(t)
-    if not w.wait_for(t):
-        w.close()
-        raise WorkbenchError(f"frame {t} did not finish rendering in time", field="--frame")
-    w.views.screenshot(screenshot)
+    ok = w.wait_for(t, timeout_s)
+    if ok:
+        w.views.screenshot(screenshot)
     w.close()
     app.processEvents()
+    if not ok:
+        raise WorkbenchError(f"frame {t} {late}", field="--frame")
     return 0
 
 
@@ -405,20 +410,8 @@ def run_replay_window(recording: Any, screenshot: Path | None = None, frame: int
     from workbench.gui.sources import RecordingSource
     from workbench.recording import replay_session
 
-    app = qt_app()
-    session = replay_session(recording)
+    qt_app()  # before any widget
     ss = sorted(int(k[2:]) for k in recording.methods if k.startswith("ss") and k[2:].isdigit())
-    w = WorkbenchWindow(session, source=RecordingSource(recording), title=f"workbench replay: {recording.path}",
-                        stratified_choices=ss or None, replay=True)
-    w.show()
-    if screenshot is None:
-        print(HELP)
-        return app.exec()
-    t = session.start if frame is None else frame
-    w.go(t)
-    if not w.wait_for(t):
-        raise WorkbenchError(f"frame {t} is not in the recording", field="--frame")
-    w.views.screenshot(screenshot)
-    w.close()
-    return 0
-
+    w = WorkbenchWindow(replay_session(recording), source=RecordingSource(recording),
+                        title=f"workbench replay: {recording.path}", stratified_choices=ss or None, replay=True)
+    return _open(w, screenshot, frame, "could not be read from the recording", 60.0)
