@@ -27,6 +27,7 @@ from scipy import ndimage
 
 from workbench import alpha_table as at
 from workbench import rng
+from workbench.blur import screen_motion
 from workbench.groundtruth import GroundTruth
 from workbench.methods.amortized import K, AmortizedSupersampling
 from workbench.methods.jittered import JitteredReprojection
@@ -34,18 +35,6 @@ from workbench.scene import Scene
 from workbench.schema import read_table
 
 POPCOUNT = np.array([bin(i).count("1") for i in range(256)])
-
-
-def screen_motion(scene, width: int, height: int) -> np.ndarray:
-    """(dx, dy) pixels per frame of the world origin on screen between frames 0 and 1."""
-    k = scene.intrinsics(width, height)
-
-    def proj(t):
-        w2c, _ = scene.view(t)
-        pc = w2c[:, 3]  # camera-space position of the world origin
-        return k[:2, :2] @ (pc[:2] / pc[2]) + k[:2, 2]
-
-    return proj(1) - proj(0)
 
 
 def pan_scene(obj: dict, d_px: tuple[float, float], width: int, height: int, end_frame: int = 0):

@@ -622,13 +622,7 @@ def fig8(cfg: Config, out: Path, progress: Progress) -> list[Path]:
                        label=f"ground truth's best-fit σ ({res['gt_blur']['sigma']:.3f})")
         ax.set_xlabel("τ_b (px²)")
         ax.set_ylabel("best-fit Gaussian σ (px)", color="C3")
-        ax.grid(alpha=0.3)
-        ax2 = ax.twinx()
-        ax2.plot(values, [r_["flicker_mean"] for r_ in rows], "^-", color="C2", label="aliasing: flicker (RMS)")
-        ax2.set_ylabel("flicker: RMS error of frame differences", color="C2")
-        lines = ax.get_legend_handles_labels()
-        lines2 = ax2.get_legend_handles_labels()
-        ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=7, loc="best")
+        _flicker_axis(ax, values, rows)
         ax.set_title("small τ_b: aliasing (flicker); large τ_b: blur", fontsize=9)
 
     fig = _sweep_figure("fig8", "Fig. 8: effect of the blur tolerance τ_b (brick, constant pan)", "tau_b", "τ_b",
@@ -638,6 +632,17 @@ def fig8(cfg: Config, out: Path, progress: Progress) -> list[Path]:
             **{k: v for k, v in res.items() if k not in ("shots", "gt", "prev_gt")},
             "blur_sigma_grid": BLUR_SIGMAS}
     return _write(out, "fig8", fig, data)
+
+
+def _flicker_axis(ax, values, rows) -> None:
+    """Flicker (the aliasing side of a trade-off) on a second y axis, one legend for both."""
+    ax.grid(alpha=0.3)
+    ax2 = ax.twinx()
+    ax2.plot(values, [r_["flicker_mean"] for r_ in rows], "^-", color="C2", label="aliasing: flicker (RMS)")
+    ax2.set_ylabel("flicker: RMS error of frame differences", color="C2")
+    lines = ax.get_legend_handles_labels()
+    lines2 = ax2.get_legend_handles_labels()
+    ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=7, loc="best")
 
 
 def fig10_steps(cfg: Config) -> float:
@@ -654,13 +659,7 @@ def fig10(cfg: Config, out: Path, progress: Progress) -> list[Path]:
         ax.plot(values, [r_["lag_frames_mean"] for r_ in rows], "s-", color="C3", label="lag (frames)")
         ax.set_xlabel("τ_ε")
         ax.set_ylabel("temporal lag (frames)", color="C3")
-        ax.grid(alpha=0.3)
-        ax2 = ax.twinx()
-        ax2.plot(values, [r_["flicker_mean"] for r_ in rows], "^-", color="C2", label="aliasing: flicker (RMS)")
-        ax2.set_ylabel("flicker: RMS error of frame differences", color="C2")
-        lines = ax.get_legend_handles_labels()
-        lines2 = ax2.get_legend_handles_labels()
-        ax.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=7, loc="best")
+        _flicker_axis(ax, values, rows)
         ax.set_title("small τ_ε: aliasing; large τ_ε: lag (ghosting)", fontsize=9)
 
     fig = _sweep_figure("fig10", "Fig. 10: effect of the residual tolerance τ_ε (moving light)", "tau_e", "τ_ε",
