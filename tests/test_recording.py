@@ -105,6 +105,15 @@ def test_bad_recordings_are_clear_errors(tmp_path, capsys):
     assert main(["run", str(BRICK_PAN), *ARGS, "--out", str(tmp_path / "o"), "--record", str(tmp_path / "empty")]) == 2
     assert "never overwritten" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+    import zarr
+
+    from workbench.recording import FORMAT, VERSION
+
+    zarr.open_group(str(tmp_path / "half.zarr"), mode="w-", attributes={"format": FORMAT, "version": VERSION})
+    assert main(["replay", str(tmp_path / "half.zarr"), "--out", str(tmp_path / "o")]) == 2  # header, no fields
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a complete recording" in err and "methods" in err
+    assert not (tmp_path / "o").exists()
 
 
 def test_replay_writes_the_same_reports(recorded, tmp_path):

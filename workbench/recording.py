@@ -47,9 +47,10 @@ class Recorder:
             raise WorkbenchError("already exists (a recording is never overwritten)", field="--record")
         self.w, self.h = size
         self.frames, self.start = frames, start
-        self.root = zarr.open_group(str(self.path), mode="w-")
         self.done = {m: 0 for m in methods}
-        self.root.attrs.update({
+        # The attributes go in with the group: zarr.json never exists without them (a reader
+        # polling a recording being started saw a group with no "methods").
+        self.root = zarr.open_group(str(self.path), mode="w-", attributes={
             "format": FORMAT, "version": VERSION, "session": session_data, "size": [self.w, self.h],
             "frames": frames, "start": start, "device": device, "methods": methods,
             "quality_frames": quality_frames, "frames_done": self.done, "scene": scene_name, "passes": {},
@@ -107,6 +108,10 @@ class Recording:
         if attrs.get("version") != VERSION:
             raise WorkbenchError(f"unsupported recording version {attrs.get('version')!r} (this workbench reads "
                                  f"{VERSION})", file=self.path, field="version")
+        missing = [k for k in ("methods", "frames_done", "start", "frames", "size", "quality_frames") if k not in attrs]
+        if missing:
+            raise WorkbenchError("not a complete recording (no attribute " + ", ".join(missing) + ")", file=self.path,
+                                 field=missing[0])
         self.attrs = attrs
         self.methods: list[str] = list(attrs["methods"])
         self.frames_done: dict[str, int] = dict(attrs["frames_done"])
