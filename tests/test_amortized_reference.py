@@ -77,9 +77,12 @@ class Recording(AmortizedSupersampling):
             out = super()._render(t)
         finally:
             del r.cast, r.shade
-        # Calls in order: cast(centers), cast(x_q), sample(x_q + g) = cast + shade, [sample(extra)].
-        self.captured = dict(p_center=casts[0].p_obj.get(), n_center=casts[0].n_obj.get(),
-                             p_quad=casts[1].p_obj.get(), n_quad=casts[1].n_obj.get(), sample=shades[0].get())
+        # Calls in order: sample(x_q + g) = cast + shade, then cast(centers), cast(x_q) with
+        # points = cast (else pass "derive" made those two), then [sample(extra)].
+        c, q = (casts[1], casts[2]) if self.params["points"] == "cast" else self._derived
+        self.captured = dict(p_center=c.p_obj.get(), n_center=c.n_obj.get(), p_quad=q.p_obj.get(),
+                             n_quad=q.n_obj.get(), sample=shades[0].get(),
+                             p_sample=casts[0].p_obj.get(), n_sample=casts[0].n_obj.get())
         return out
 
     def _adaptive_samples(self, t, centers):
@@ -125,7 +128,8 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
                    eps_hat=fo.maps["residual"].reshape(-1).astype(np.float64) if m.dynamic else None,
                    ring=m.ring.get().copy() if m.dynamic else None)
         out.append(dict(t=t, prm=prm, inp=inp, state=state, tau=tau, ref=res, upd=upd, got=got, obj=cap["p_center"][:, 3],
-                        ref_s=time.perf_counter() - t0, dynamic=m.dynamic))
+                        ref_s=time.perf_counter() - t0, dynamic=m.dynamic, cap=cap, points=m.params["points"],
+                        frame_now=scene.frame_record(t, W, H)))
     return out
 
 
@@ -146,6 +150,8 @@ def scenario(name: str):
         return Scene.load(SCENES / "brick.toml").with_camera(camera_table(cam)), 12, {"tau_b": 0.1}
     if name == "disocclusion-round-robin":  # a box sliding across the wall, static camera, no residual
         return Scene.load(SCENES / "disocclusion.toml"), 10, {"order": "round_robin", "residual": "off"}
+    if name == "disocclusion-cast":  # the same with the pixel and quadrant centers cast, not derived
+        return Scene.load(SCENES / "disocclusion.toml"), 8, {"points": "cast", "residual": "off"}
     if name == "disocclusion-pan-dynamic":  # a faster box and a panning camera; residual on, no adaptive
         sc = _with(Scene.load(SCENES / "disocclusion.toml"),
                    motions={1: {"type": "translate", "velocity": [0.15, 0.03, 0]}},
@@ -159,7 +165,8 @@ def scenario(name: str):
     raise KeyError(name)
 
 
-SCENARIOS = ["pan-irregular", "disocclusion-round-robin", "disocclusion-pan-dynamic", "moving-light-dynamic"]
+SCENARIOS = ["pan-irregular", "disocclusion-round-robin", "disocclusion-cast", "disocclusion-pan-dynamic",
+             "moving-light-dynamic"]
 _RUNS: dict[str, list[dict]] = {}
 
 
@@ -280,6 +287,55 @@ def test_gather_intermediates(frames):
         ok = ~res.parts["fail"]
         np.testing.assert_allclose(f["got"]["f_tilde"][ok], res.f_tilde[ok], rtol=0, atol=1e-4,
                                    err_msg=f"frame {f['t']}: f~")
+
+
+def test_derive(frames):
+    """Pass "derive" (§5.1: x_c and x_q on the sample's tangent plane): object ids and normals exactly,
+    points to 1e-4 in scene units, depth to 1e-4 relative (float32 against float64: u = h / (n·d) loses digits as
+    the plane turns away from the ray, ~1e-5 at the ball's rim); with points = cast, the casts themselves."""
+    for f in frames:
+        cap = f["cap"]
+        if f["points"] == "cast":
+            assert not np.array_equal(cap["p_center"], cap["p_sample"]), "cast at x_c, not the sample"
+            continue
+        phi = ref.PHI[f["prm"].i]
+        want = ref.derive(cap["p_sample"], cap["n_sample"], f["frame_now"], phi, W, H)
+        for got, exp, name in zip((cap["p_center"], cap["n_center"], cap["p_quad"], cap["n_quad"]), want,
+                                  ("p_center", "n_center", "p_quad", "n_quad")):
+            np.testing.assert_array_equal(got[:, 3 if name.startswith("p") else slice(0, 3)],
+                                          exp[:, 3 if name.startswith("p") else slice(0, 3)].astype(np.float32),
+                                          err_msg=f"frame {f['t']}: {name} object / normal")
+            if name.startswith("p"):
+                np.testing.assert_allclose(got[:, :3], exp[:, :3], rtol=0, atol=1e-4, err_msg=f"frame {f['t']}: {name}")
+            else:
+                np.testing.assert_allclose(got[:, 3], exp[:, 3], rtol=1e-4, atol=1e-6, err_msg=f"frame {f['t']}: {name}")
+        hit = cap["p_sample"][:, 3] >= 0
+        # x_c is on average ~0.43 px from the sample: the derived points are not the sample's own.
+        moved = np.linalg.norm(cap["p_center"][hit, :3] - cap["p_sample"][hit, :3], axis=1)
+        assert np.median(moved) > 1e-3, f"frame {f['t']}: the derived pixel centers sit on the samples"
+
+
+def test_derived_points_equal_cast_ones_on_planes(gpu):
+    """On the flat brick wall, pass "derive"'s surfaces at x_c and x_q are the ray casts' there (§5.1's offset
+    reprojection coordinates are exact on a plane): the same object, the point to 1e-4, the depth to 1e-5."""
+    sc, _, _ = scenario("pan-irregular")
+    r = Renderer(sc, W, H)
+    m = AmortizedSupersampling(r, seed=SEED)
+    t = 3
+    i = update_index(t, "irregular")
+    centers = r.pixel_centers()
+    jitter = np.random.default_rng(1).normal(0, 0.2575, (H, W, 2)).astype(np.float32)
+    surf_s = r.cast(t, centers + ref.PHI[i].astype(np.float32) + jitter)
+    c, q = m._derive(t, surf_s, i)
+    for derived, cast in ((c, r.cast(t, centers)), (q, r.cast(t, centers + ref.PHI[i].astype(np.float32)))):
+        dp, cp = derived.p_obj.get(), cast.p_obj.get()
+        dn, cn = derived.n_obj.get(), cast.n_obj.get()
+        same = (dp[:, 3] == cp[:, 3]) & (cp[:, 3] >= 0)
+        assert same.mean() > 0.99, "the wall fills the view"
+        np.testing.assert_allclose(dp[same, :3], cp[same, :3], rtol=0, atol=1e-4)
+        np.testing.assert_allclose(dn[same, 3], cn[same, 3], rtol=1e-5)
+        # ... and not trivially: the sample's own points are a fraction of a pixel away.
+        assert np.abs(surf_s.p_obj.get()[same, :2] - cp[same, :2]).max() > 1e-3
 
 
 def test_residual(frames):

@@ -294,7 +294,9 @@ def test_irregular_sequence_drifts_less(gpu):
         alphas[order] = np.array(al)
     # The comparison is fair and α is τ_b-driven: both orders use the same α, K·α_τb(v) from the
     # table (1/(N+1) ≈ 1/70 is far below α_τb ≈ 0.032 by now); 1 % for the bilinear lookup.
-    np.testing.assert_array_equal(alphas["irregular"], alphas["round_robin"])
+    # (Equal to float32 rounding: the pixel center, whose velocity picks α_τb, is derived from
+    # each frame's jittered sample, so its last bits differ between the two runs.)
+    np.testing.assert_allclose(alphas["irregular"], alphas["round_robin"], rtol=1e-4)
     np.testing.assert_allclose(alphas["irregular"], K * a_tb, rtol=0.01)
     irr, rr = float(np.linalg.norm(shifts["irregular"])), float(np.linalg.norm(shifts["round_robin"]))
     print(f"drift: irregular {shifts['irregular'].round(3)} |{irr:.3f}| px, "
@@ -326,6 +328,7 @@ DIS_SIZE = (64, 48)
 DIS_CHECK = range(25, 33)  # frames with every buffer warm and the box fully in view
 DIS_SS = 4  # fine grid of the visibility maps at τ_k, 1/4 px
 DEPTH_TOL = 0.01  # the method's default depth_tol
+G_REACH = 5 * 0.2575  # px: |g_x|, |g_y| of the sample's Gaussian jitter stay below 5σ (but 1 in ~10^6)
 
 
 def _fine_depth(r, t: int) -> np.ndarray:
@@ -338,8 +341,14 @@ def _fine_depth(r, t: int) -> np.ndarray:
     return np.where(p[:, 3] >= 0, n[:, 3], 0.0).reshape(h * DIS_SS, w * DIS_SS)
 
 
+def _at_centers(fine: np.ndarray, w: int, h: int) -> np.ndarray:
+    """A fine-grid image (H·ss, W·ss) read at the pixel centers (H, W)."""
+    return fine[DIS_SS // 2 :: DIS_SS, DIS_SS // 2 :: DIS_SS][:h, :w]
+
+
 def test_eval_map_counts_disocclusion_failures(gpu):
-    """Disocclusion: eval − 1 = popcount(fail); buffers fail exactly where the surface was hidden at τ_k (1 px silhouette margin); eval = 1 elsewhere."""
+    """Disocclusion: eval − 1 = popcount(fail); buffers fail exactly where the surface was hidden at τ_k (margin: 1 px plus
+    the jittered sample's reach, at t and at τ_k); eval = 1 elsewhere."""
     scene = Scene.load(SESSIONS / "scenes" / "disocclusion.toml")
     r = renderer(scene, DIS_SIZE, gpu)
     w, h = DIS_SIZE
@@ -376,6 +385,12 @@ def test_eval_map_counts_disocclusion_failures(gpu):
         extra_allowed = np.zeros(w * h, bool)
         n_hidden = np.zeros(w * h, np.int64)
         band_any = np.zeros(w * h, bool)
+        # The one ray of the frame is the jittered sample at x_c + φ_i + g; x_c is derived on its
+        # surface (pass "derive"). Where another surface lies within that reach at t, the derived
+        # point may be that surface's: the band at frame t.
+        lo_t, hi_t = (_at_centers(x, w, h).reshape(-1) for x in window(t, 0.25 + G_REACH))
+        z_t = np.where(hi_t > 0, hi_t, 1.0)
+        band_t = (lo_t <= 0) | (hi_t - lo_t > 0.5 * DEPTH_TOL * z_t)
         for k in range(K):
             s = rp.world_to_screen(scene, tau[k], rp.object_to_world(scene, tau[k], obj, p[:, :3]), w, h)
             inside = rp.in_frustum(s, w, h)
@@ -392,11 +407,14 @@ def test_eval_map_counts_disocclusion_failures(gpu):
             fx = np.clip(np.round(s[:, 0] * DIS_SS - 0.5).astype(int), 0, w * DIS_SS - 1)
             fy = np.clip(np.round(s[:, 1] * DIS_SS - 0.5).astype(int), 0, h * DIS_SS - 1)
             z = s[:, 2]
-            lo1, hi1 = (a[fy, fx] for a in window(tau[k], 1.0 + 1.0 / DIS_SS))
-            lo5, hi5 = (a[fy, fx] for a in window(tau[k], 0.5))
+            # A texel holds what its quadrant center's sample saw at τ_k, up to G_REACH further away.
+            lo1, hi1 = (a[fy, fx] for a in window(tau[k], 1.0 + 1.0 / DIS_SS + G_REACH))
+            lo5, hi5 = (a[fy, fx] for a in window(tau[k], 0.5 + G_REACH))
             away_from_border = (s[:, 0] >= 1) & (s[:, 1] >= 1) & (s[:, 0] <= w - 1) & (s[:, 1] <= h - 1)
             must_pass = inside & away_from_border & (np.maximum(np.abs(lo1 - z), np.abs(hi1 - z)) <= 0.5 * DEPTH_TOL * z)
             must_fail = ~inside | (hi5 < z * (1 - 2 * DEPTH_TOL)) | (lo5 > z * (1 + 2 * DEPTH_TOL))
+            must_pass &= ~band_t
+            must_fail &= ~band_t
             band = ~must_pass & ~must_fail
             assert not np.any(must_pass & hidden)
             assert np.all(hidden[must_fail])

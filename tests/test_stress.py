@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from scipy import ndimage
 import pytest
 
 from gpu import guard
@@ -117,7 +118,12 @@ def test_amortized_resets_where_reprojection_fails(cut_run):
     hit = r.cast(cut, r.pixel_centers()).p_obj.get()[:, 3].reshape(r.height, r.width) >= 0
     assert hit.mean() > 0.5
     assert np.all(maps["N"] == 1) and np.all(maps["alpha"] == 1)
-    assert np.all(maps["fail"][hit] == 0xF) and np.all(maps["eval"][hit] == 5) and np.all(maps["eval"][~hit] == 1)
+    # The frame's one ray is the jittered sample (within ~1.4 px of the center): 1 px from an
+    # edge it may hit the other side, so the pixel is surface or background either way.
+    inner = ndimage.binary_erosion(hit, np.ones((5, 5), bool), border_value=1)
+    outer = ~ndimage.binary_dilation(hit, np.ones((5, 5), bool))
+    assert np.all(maps["fail"][inner] == 0xF) and np.all(maps["eval"][inner] == 5) and np.all(maps["eval"][outer] == 1)
+    assert np.all(np.isin(maps["eval"], (1, 5))) and inner.mean() > 0.4
     # The frame before the cut reprojected almost everywhere (a control: failing is the cut's doing).
     assert np.mean(outs["amortized"][cut - 1].maps["eval"] == 1) > 0.9
 

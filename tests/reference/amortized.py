@@ -230,6 +230,52 @@ def footprint_radius(jac: np.ndarray) -> np.ndarray:
 # }}}
 
 
+# {{{ pass "derive": the pixel and quadrant centers on the sample's tangent plane (§5.1)
+
+
+DEPTH_MAX = 65504.0  # largest half float (workbench/render.py)
+
+
+def derive(p_sample: np.ndarray, n_sample: np.ndarray, fr_now: np.ndarray, phi: np.ndarray, width: int,
+           height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(p_center, n_center, p_quad, n_quad) (n, 4) from the sample's surface (n, 4), as
+    shaders/amortized/derive.cl: the rays through x_c = p + ½ and x_q = x_c + φ meet the plane
+    through the sample's point with its (world-space, unit) normal at frame t; the object and
+    the normal are the sample's, n.w the ray parameter there (= view depth, at most DEPTH_MAX).
+    Where |n·d| < 1e-6 or the plane lies behind the eye the sample's point and depth stand in."""
+    n = width * height
+    ps, ns = np.asarray(p_sample, np.float64), np.asarray(n_sample, np.float64)
+    now = np.asarray(fr_now, np.float64)
+    cam = now[L["FR_CAM"] : L["FR_CAM"] + 3]
+    fx, fy, cx, cy = now[L["FR_INTR"]]
+    eye = now[L["FR_EYE"], :3]
+    obj = ps[:, 3].astype(np.int64)
+    ys, xs = np.divmod(np.arange(n), width)
+    xc = np.stack([xs + 0.5, ys + 0.5], axis=1)
+    out = [ps.copy(), ns.copy(), ps.copy(), ns.copy()]
+    for o in np.unique(obj):
+        if o < 0:
+            continue
+        sel = obj == o
+        m, inv = _obj_rows(now, int(o))
+        pw = ps[sel, :3] @ m[:, :3].T + m[:, 3]
+        nw = ns[sel, :3] @ inv[:, :3]  # inverse transpose
+        nw /= np.linalg.norm(nw, axis=1, keepdims=True)
+        h = np.einsum("ij,ij->i", nw, pw - eye)
+        for slot, px in ((0, xc[sel]), (2, xc[sel] + phi)):
+            d = ((px[:, 0] - cx) / fx)[:, None] * cam[0, :3] + ((px[:, 1] - cy) / fy)[:, None] * cam[1, :3] + cam[2, :3]
+            den = np.einsum("ij,ij->i", nw, d)
+            u = np.where(den != 0, h / np.where(den != 0, den, 1.0), 0.0)
+            ok = (np.abs(den) >= 1e-6) & (u > 0)
+            dp = ((eye - pw) + u[:, None] * d) @ inv[:, :3].T
+            out[slot][sel, :3] = np.where(ok[:, None], ps[sel, :3] + dp, ps[sel, :3])
+            out[slot + 1][sel, 3] = np.where(ok, np.minimum(u, DEPTH_MAX), ns[sel, 3])
+    return tuple(out)
+
+
+# }}}
+
+
 # {{{ tent reconstruction (eq. 13, 14, 16, 17, 18, 19)
 
 

@@ -2,8 +2,11 @@
 
 Per frame t (i = i(t) from the irregular sequence of §5.2, or round-robin):
 
-1. rays at the pixel centers x_c, the quadrant centers x_q = x_c + φ_i and the jittered sample
-   positions x_q + g_t (g Gaussian, σ = 0.2575); the sample is shaded (step 1);
+1. one ray per pixel, at the jittered sample position x_q + g_t (x_q = x_c + φ_i the quadrant
+   center, x_c the pixel center, g Gaussian, σ = 0.2575), shaded (step 1); pass "derive"
+   (shaders/amortized/derive.cl) puts x_c and x_q on the sample's tangent plane, as the paper
+   offsets the rasterizer's interpolated reprojection coordinates (§5.1, eq. 14). `points = cast`
+   casts two more rays per pixel at x_c and x_q instead (exact at silhouettes, 3 rays per pixel);
 2. pass "gather" (shaders/amortized/gather.cl): reverse reprojection of x_q and x_c into each of
    the K = 4 subpixel buffers at the frame τ_k it was last written (eq. 14), tent weights with the
    Jacobian footprint r_k (eq. 13, 15, 17) as one bilinear fetch per buffer (eq. 18, 19), depth and
@@ -26,6 +29,7 @@ signed 8-bit RGBA buffer = 4 B/px.
 | residual   | auto        | `auto`: only if shading changes (§6); `on` / `off` to force       |
 | adaptive   | on          | adaptive evaluation on failed reprojection (§5.3): `on` / `off`   |
 | depth_tol  | 0.01        | relative depth tolerance of the reprojection test                 |
+| points     | derived     | surfaces at x_c, x_q: `derived` (tangent plane) or `cast` (rays)   |
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ import numpy as np
 from workbench import rng
 from workbench.alpha_table import SIGMA_JITTER, load as load_alpha_table, update_index
 from workbench.methods.base import Method, Param
+from workbench.render import Surface
 
 K = 4
 PHI = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]], np.float32)  # SPEC §11
@@ -52,6 +57,8 @@ class AmortizedSupersampling(Method):
         "residual": Param("auto", "residual buffers (§6)", choices=("auto", "on", "off")),
         "adaptive": Param("on", "adaptive evaluation (§5.3)", choices=("on", "off")),
         "depth_tol": Param(0.01, "relative depth tolerance", lo=0.0, hi=1.0),
+        "points": Param("derived", "surfaces at x_c, x_q: sample's tangent plane (1 ray/px) or cast (3)",
+                        choices=("derived", "cast")),
     }
 
     _table = None
@@ -78,6 +85,7 @@ class AmortizedSupersampling(Method):
         self.tau: list[int | None] = [None] * K  # frame each buffer was last written
         self.last_t: int | None = None
         self._slice_key = None
+        self._derived: tuple[Surface, Surface] | None = None  # per-frame scratch of pass "derive"
 
     def state_bytes(self) -> int:
         n = self.r.width * self.r.height
@@ -107,11 +115,13 @@ class AmortizedSupersampling(Method):
         h, w = r.height, r.width
         i = update_index(t, self.params["order"])
         centers = r.pixel_centers()
-        surf_c = r.cast(t, centers)
         x_q = centers + PHI[i]
-        surf_q = r.cast(t, x_q)
         jitter = rng.gaussian(self.seed, "amortized", t, (h, w, 2), SIGMA_JITTER)
-        _, sample = r.sample(t, x_q + jitter)  # step 1
+        surf_s, sample = r.sample(t, x_q + jitter)  # step 1
+        if self.params["points"] == "cast":
+            surf_c, surf_q = r.cast(t, centers), r.cast(t, x_q)
+        else:
+            surf_c, surf_q = self._derive(t, surf_s, i)
 
         have = self.last_t is not None
         rec = [r.scene.frame_record(t, w, h), r.scene.frame_record(self.last_t if have else t, w, h)]
@@ -157,6 +167,17 @@ class AmortizedSupersampling(Method):
         if self.dynamic:
             maps["residual"] = self.eps_hat.get().reshape(h, w)
         return self._rgb(self.color), evals, maps
+
+    def _derive(self, t: int, surf: Surface, i: int) -> tuple[Surface, Surface]:
+        """Pass "derive": the surfaces at x_c and x_q on the sample's tangent plane (§5.1)."""
+        g, n = self.r.gpu, surf.n
+        if self._derived is None or self._derived[0].n != n:
+            self._derived = tuple(Surface(g.empty((n, 4), np.float32), g.empty((n, 4), np.float32), n) for _ in range(2))
+        c, q = self._derived
+        g.run("derive", g.kernel("amortized/derive.cl", "derive", self.r.defines), (self.r.width, self.r.height),
+              surf.p_obj, surf.n_obj, self.r.frame(t), np.int32(self.r.width), np.float32(PHI[i][0]),
+              np.float32(PHI[i][1]), c.p_obj, c.n_obj, q.p_obj, q.n_obj)
+        return c, q
 
     def _lanes(self, taus: list[int]) -> np.ndarray:
         """The four buffers' frames as float4 lanes (see gather.cl): intrinsics, then per object
