@@ -78,11 +78,16 @@ class Recording(AmortizedSupersampling):
         finally:
             del r.cast, r.shade
         # Calls in order: sample(x_q + g) = cast + shade, then cast(centers), cast(x_q) with
-        # points = cast (else pass "derive" made those two), then [sample(extra)].
-        c, q = (casts[1], casts[2]) if self.params["points"] == "cast" else self._derived
-        self.captured = dict(p_center=c.p_obj.get(), n_center=c.n_obj.get(), p_quad=q.p_obj.get(),
-                             n_quad=q.n_obj.get(), sample=shades[0].get(),
-                             p_sample=casts[0].p_obj.get(), n_sample=casts[0].n_obj.get())
+        # points = cast, then [sample(extra)]. With points = derived the reference derives the
+        # pixel and quadrant centers from the sample itself (ref.derive, float64), as "gather" does.
+        p_s, n_s = casts[0].p_obj.get(), casts[0].n_obj.get()
+        if self.params["points"] == "cast":
+            c = (casts[1].p_obj.get(), casts[1].n_obj.get(), casts[2].p_obj.get(), casts[2].n_obj.get())
+        else:
+            c = ref.derive(p_s, n_s, self.r.scene.frame_record(t, r.width, r.height),
+                           ref.PHI[update_index(t, self.params["order"])], r.width, r.height)
+        self.captured = dict(p_center=c[0], n_center=c[1], p_quad=c[2], n_quad=c[3], sample=shades[0].get(),
+                             p_sample=p_s, n_sample=n_s)
         return out
 
     def _adaptive_samples(self, t, centers):
@@ -289,53 +294,36 @@ def test_gather_intermediates(frames):
                                    err_msg=f"frame {f['t']}: f~")
 
 
-def test_derive(frames):
-    """Pass "derive" (§5.1: x_c and x_q on the sample's tangent plane): object ids and normals exactly,
-    points to 1e-4 in scene units, depth to 1e-4 relative (float32 against float64: u = h / (n·d) loses digits as
-    the plane turns away from the ray, ~1e-5 at the ball's rim); with points = cast, the casts themselves."""
-    for f in frames:
-        cap = f["cap"]
-        if f["points"] == "cast":
-            assert not np.array_equal(cap["p_center"], cap["p_sample"]), "cast at x_c, not the sample"
-            continue
-        phi = ref.PHI[f["prm"].i]
-        want = ref.derive(cap["p_sample"], cap["n_sample"], f["frame_now"], phi, W, H)
-        for got, exp, name in zip((cap["p_center"], cap["n_center"], cap["p_quad"], cap["n_quad"]), want,
-                                  ("p_center", "n_center", "p_quad", "n_quad")):
-            np.testing.assert_array_equal(got[:, 3 if name.startswith("p") else slice(0, 3)],
-                                          exp[:, 3 if name.startswith("p") else slice(0, 3)].astype(np.float32),
-                                          err_msg=f"frame {f['t']}: {name} object / normal")
-            if name.startswith("p"):
-                np.testing.assert_allclose(got[:, :3], exp[:, :3], rtol=0, atol=1e-4, err_msg=f"frame {f['t']}: {name}")
-            else:
-                np.testing.assert_allclose(got[:, 3], exp[:, 3], rtol=1e-4, atol=1e-6, err_msg=f"frame {f['t']}: {name}")
-        hit = cap["p_sample"][:, 3] >= 0
-        # x_c is on average ~0.43 px from the sample: the derived points are not the sample's own.
-        moved = np.linalg.norm(cap["p_center"][hit, :3] - cap["p_sample"][hit, :3], axis=1)
-        assert np.median(moved) > 1e-3, f"frame {f['t']}: the derived pixel centers sit on the samples"
-
-
 def test_derived_points_equal_cast_ones_on_planes(gpu):
-    """On the flat brick wall, pass "derive"'s surfaces at x_c and x_q are the ray casts' there (§5.1's offset
-    reprojection coordinates are exact on a plane): the same object, the point to 1e-4, the depth to 1e-5."""
+    """On the flat brick wall, the pixel and quadrant centers derived from the sample's tangent plane (§5.1's
+    offset reprojection coordinates; ref.derive, which the frame tests hold "gather" to) are the ray casts' there:
+    the same object, the point to 1e-4, the depth to 1e-5. And the kernels agree: points = derived and
+    points = cast give the same fail mask, N and α over 8 frames."""
     sc, _, _ = scenario("pan-irregular")
     r = Renderer(sc, W, H)
-    m = AmortizedSupersampling(r, seed=SEED)
     t = 3
     i = update_index(t, "irregular")
     centers = r.pixel_centers()
     jitter = np.random.default_rng(1).normal(0, 0.2575, (H, W, 2)).astype(np.float32)
     surf_s = r.cast(t, centers + ref.PHI[i].astype(np.float32) + jitter)
-    c, q = m._derive(t, surf_s, i)
-    for derived, cast in ((c, r.cast(t, centers)), (q, r.cast(t, centers + ref.PHI[i].astype(np.float32)))):
-        dp, cp = derived.p_obj.get(), cast.p_obj.get()
-        dn, cn = derived.n_obj.get(), cast.n_obj.get()
+    got = ref.derive(surf_s.p_obj.get(), surf_s.n_obj.get(), sc.frame_record(t, W, H), ref.PHI[i], W, H)
+    for (dp, dn), cast in (((got[0], got[1]), r.cast(t, centers)),
+                           ((got[2], got[3]), r.cast(t, centers + ref.PHI[i].astype(np.float32)))):
+        cp, cn = cast.p_obj.get(), cast.n_obj.get()
         same = (dp[:, 3] == cp[:, 3]) & (cp[:, 3] >= 0)
         assert same.mean() > 0.99, "the wall fills the view"
         np.testing.assert_allclose(dp[same, :3], cp[same, :3], rtol=0, atol=1e-4)
         np.testing.assert_allclose(dn[same, 3], cn[same, 3], rtol=1e-5)
         # ... and not trivially: the sample's own points are a fraction of a pixel away.
         assert np.abs(surf_s.p_obj.get()[same, :2] - cp[same, :2]).max() > 1e-3
+    runs = {}
+    for points in ("derived", "cast"):
+        m = AmortizedSupersampling(Renderer(sc, W, H), seed=SEED, points=points)
+        runs[points] = [m.render(tt).maps for tt in range(8)]
+    for a, b in zip(runs["derived"], runs["cast"]):
+        np.testing.assert_array_equal(a["fail"], b["fail"])
+        np.testing.assert_array_equal(a["N"], b["N"])
+        np.testing.assert_allclose(a["alpha"], b["alpha"], rtol=0, atol=1e-4)
 
 
 def test_residual(frames):

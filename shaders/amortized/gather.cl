@@ -247,6 +247,86 @@ FM_INLINE void g_surface_tangents(__global const float4* fr_now, int o, float3 p
 
 // }}}
 
+// {{{ the pixel and quadrant centers from the sample (points = derived, §5.1)
+
+#define DEPTH_MAX 65504.0f  // largest half float: the buffers keep depth in half precision
+
+// The point of the sample's tangent plane (through pw, unit normal nw, h = nw.(pw - eye)) on the
+// ray through px, in object space (the sample's point offset by the world->object rows `inv`),
+// depth_view in w. A grazing (|n.d| < 1e-6) or backward plane keeps the sample's point and depth:
+// its reprojection is then off by under a pixel and the depth test decides.
+FM_INLINE float4 plane_point(__global const float4* fr, __global const float4* inv, float3 p_obj, float depth_s,
+                             float3 pw, float3 nw, float h, float2 px) {
+    float4 k = fr[FR_INTR];
+    float a = (px.x - k.z) / k.x, b = (px.y - k.w) / k.y;
+    float3 d = fr[FR_CAM + 0].xyz * a + fr[FR_CAM + 1].xyz * b + fr[FR_CAM + 2].xyz;
+    float den = g_dot3(nw, d);
+    float u = den != 0.0f ? h / den : 0.0f;
+    if (!(fm_abs(den) >= 1e-6f) || !(u > 0.0f)) return (float4)(p_obj, depth_s);
+    float3 dw = (fr[FR_EYE].xyz - pw) + u * d;  // offset from the sample: precise near it
+    return (float4)(p_obj + (float3)(g_dot3(inv[0].xyz, dw), g_dot3(inv[1].xyz, dw), g_dot3(inv[2].xyz, dw)),
+                    fm_min(u, DEPTH_MAX));
+}
+
+// }}}
+
+// {{{ the per-pixel setup of 8 pixels that see one object, as float8 SIMD
+
+typedef struct { float8 x, y, z; } V8;
+
+FM_INLINE V8 v8_affine(__global const float4* m, V8 p) {  // rows m[0..2] (xyz, w = translation)
+    V8 r;
+    r.x = m[0].x * p.x + m[0].y * p.y + m[0].z * p.z + m[0].w;
+    r.y = m[1].x * p.x + m[1].y * p.y + m[1].z * p.z + m[1].w;
+    r.z = m[2].x * p.x + m[2].y * p.y + m[2].z * p.z + m[2].w;
+    return r;
+}
+FM_INLINE V8 v8_linear(__global const float4* m, V8 v) {
+    V8 r;
+    r.x = m[0].x * v.x + m[0].y * v.y + m[0].z * v.z;
+    r.y = m[1].x * v.x + m[1].y * v.y + m[1].z * v.z;
+    r.z = m[2].x * v.x + m[2].y * v.y + m[2].z * v.z;
+    return r;
+}
+FM_INLINE float8 v8_dot(V8 a, V8 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+FM_INLINE float8 v8_dot3(V8 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+// Row e of object o's 3×4 map into buffer k's camera (r_lanes lane k), as 4 scalars.
+#define LANE(C, e, k) (((__global const float*)((C) + (e)))[k])
+
+// Ray directions R^T K^-1 [x, y, 1] at screen x (8 lanes) and one y.
+FM_INLINE V8 v8_ray_dir(__global const float4* fr, float8 px, float py) {
+    float4 k = fr[FR_INTR];
+    float8 a = (px - k.z) / k.x;
+    float b = (py - k.w) / k.y;
+    float3 c0 = fr[FR_CAM + 0].xyz, c1 = fr[FR_CAM + 1].xyz, c2 = fr[FR_CAM + 2].xyz;
+    V8 d;
+    d.x = c0.x * a + (c1.x * b + c2.x);
+    d.y = c0.y * a + (c1.y * b + c2.y);
+    d.z = c0.z * a + (c1.z * b + c2.z);
+    return d;
+}
+
+// plane_point for 8 lanes (points = derived); *depth gets the derived depth_view.
+FM_INLINE V8 v8_plane_point(__global const float4* fr, __global const float4* inv, V8 P, float8 depth_s, V8 pw,
+                            V8 nw, float8 h, V8 d, float8* depth) {
+    float8 den = v8_dot(nw, d);
+    float8 u = den != 0.0f ? h / den : (float8)(0.0f);
+    int8 ok = (abs8(den) >= 1e-6f) & (u > 0.0f);
+    float3 eye = fr[FR_EYE].xyz;
+    V8 dw;
+    dw.x = (eye.x - pw.x) + u * d.x;
+    dw.y = (eye.y - pw.y) + u * d.y;
+    dw.z = (eye.z - pw.z) + u * d.z;
+    V8 dp = v8_linear(inv, dw), r;
+    r.x = ok ? P.x + dp.x : P.x;
+    r.y = ok ? P.y + dp.y : P.y;
+    r.z = ok ? P.z + dp.z : P.z;
+    *depth = ok ? min8(u, (float8)(DEPTH_MAX)) : depth_s;
+    return r;
+}
+
+// }}}
+
 __kernel void gather(__global const float4* r_p_center, __global const float4* r_n_center,
                      __global const float4* r_p_quad, __global const float4* r_n_quad,
                      __global const float4* r_sample, __global const float4* r_frames,
@@ -261,55 +341,220 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     int npx = width * height;
     __global const float4* fr_now = r_frames;
     __global const float4* fr_prev = r_frames + FRAME_STRIDE;
+    const float phx = (i_t & 1) ? 0.25f : -0.25f, phy = (i_t & 2) ? 0.25f : -0.25f;  // phi_i
 
     F8 pcx[K], pcy[K], pcz[K], pqx[K], pqy[K], pqz[K], rr[K];
-    float a_vx[NL], a_vy[NL], a_np[NL];
+    float a_vx[NL], a_vy[NL], a_np[NL], a_dq[NL];
     int c_on = 0, q_on = 0;
+
+    // The 8 pixels' surfaces: with DERIVED the sample's (r_p_center/r_n_center hold it), else
+    // the casts at x_c (r_p_center) and x_q (r_p_quad).
+    F8 sx, sy, sz, sw, nx, ny, nz, nw_, qx8, qy8, qz8, qw, qdw;
 #pragma unroll
     for (int j = 0; j < NL; ++j) {
-        int x = fm_imin(xb + j, width - 1);
-        int p = y * width + x;
-        float4 Pc = r_p_center[p], Nc = r_n_center[p];
-        float4 Pq = r_p_quad[p];
-        int oc = (int)Pc.w, oq = (int)Pq.w;
-        float2 xc = (float2)((float)x + 0.5f, (float)y + 0.5f);
-        float4 r = (float4)(0.5f);
-        Lanes3 pc;
-        pc.x = pc.y = pc.z = (float4)(0.0f);
-        float2 v = (float2)(0.0f);
-        float n_prev = 0.0f;
-        if (oc >= 0) {
-            float3 t_x, t_y;
-            g_surface_tangents(fr_now, oc, Pc.xyz, Nc.xyz, xc, &t_x, &t_y);
-            __global const float4* C = r_lanes + 4 + 12 * oc;
-            pc = lanes_affine(C, Pc.xyz);
-            Lanes3 dx = lanes_linear(C, t_x), dy = lanes_linear(C, t_y);
-            float4 iz = inv_depth4(pc.z);
-            float4 j00 = r_lanes[0] * iz * (dx.x - pc.x * iz * dx.z);
-            float4 j10 = r_lanes[1] * iz * (dx.y - pc.y * iz * dx.z);
-            float4 j01 = r_lanes[0] * iz * (dy.x - pc.x * iz * dy.z);
-            float4 j11 = r_lanes[1] * iz * (dy.y - pc.y * iz * dy.z);
-            r = footprint_radius4(j00, j01, j10, j11);
-            float3 sp = reproject(fr_prev, oc, Pc.xyz);
-            float2 d = xc - sp.xy;
-            v = (float2)(d.x - fm_floor(d.x), d.y - fm_floor(d.y));
-            if (in_frustum(sp, width, height)) {
-                int qx = fm_iclamp((int)fm_floor(sp.x), 0, width - 1);
-                int qy = fm_iclamp((int)fm_floor(sp.y), 0, height - 1);
-                n_prev = (float)r_n_prev[qy * width + qx];
+        int p = y * width + fm_imin(xb + j, width - 1);
+        float4 P = r_p_center[p], N = r_n_center[p];
+        sx.s[j] = P.x; sy.s[j] = P.y; sz.s[j] = P.z; sw.s[j] = P.w;
+        nx.s[j] = N.x; ny.s[j] = N.y; nz.s[j] = N.z; nw_.s[j] = N.w;
+#ifndef DERIVED
+        float4 Q = r_p_quad[p];
+        qx8.s[j] = Q.x; qy8.s[j] = Q.y; qz8.s[j] = Q.z; qw.s[j] = Q.w;
+        qdw.s[j] = r_n_quad[p].w;
+#endif
+    }
+    int o0 = (int)sw.s[0];
+    int8 same = convert_int8(sw.v) == o0;
+#ifndef DERIVED
+    same &= convert_int8(qw.v) == o0;
+#endif
+    I8 same_s;
+    same_s.v = same;
+    int uniform = o0 >= 0;
+#pragma unroll
+    for (int j = 0; j < NL; ++j) uniform &= same_s.s[j] != 0;
+
+    if (uniform) {
+        // {{{ fast path: one object under all 8 pixels (the common case), everything as float8
+        const int o = o0;
+        __global const float4* m = fr_now + FR_OBJ + FR_OBJ_STRIDE * o;
+        __global const float4* inv = m + 3;
+        I8 xi;
+#pragma unroll
+        for (int j = 0; j < NL; ++j) xi.s[j] = fm_imin(xb + j, width - 1);
+        float8 xcx = convert_float8(xi.v) + 0.5f;
+        float xcy = (float)y + 0.5f;
+        V8 P = {sx.v, sy.v, sz.v}, Nn = {nx.v, ny.v, nz.v};
+        // Unit world normal (inverse transpose, frame.cl normal_to_world).
+        V8 nwv;
+        nwv.x = inv[0].x * Nn.x + inv[1].x * Nn.y + inv[2].x * Nn.z;
+        nwv.y = inv[0].y * Nn.x + inv[1].y * Nn.y + inv[2].y * Nn.z;
+        nwv.z = inv[0].z * Nn.x + inv[1].z * Nn.y + inv[2].z * Nn.z;
+        float8 inorm = 1.0f / sqrt(v8_dot(nwv, nwv));
+        nwv.x *= inorm; nwv.y *= inorm; nwv.z *= inorm;
+        V8 d_c = v8_ray_dir(fr_now, xcx, xcy);
+        V8 Pc, Pq;
+        float8 dq;
+#ifdef DERIVED
+        {
+            V8 pw = v8_affine(m, P);
+            float3 eye = fr_now[FR_EYE].xyz;
+            V8 rel = {pw.x - eye.x, pw.y - eye.y, pw.z - eye.z};
+            float8 h = v8_dot(nwv, rel);
+            float8 dc;
+            Pc = v8_plane_point(fr_now, inv, P, nw_.v, pw, nwv, h, d_c, &dc);
+            V8 d_q = v8_ray_dir(fr_now, xcx + phx, xcy + phy);
+            Pq = v8_plane_point(fr_now, inv, P, nw_.v, pw, nwv, h, d_q, &dq);
+        }
+#else
+        Pc = P;
+        Pq.x = qx8.v; Pq.y = qy8.v; Pq.z = qz8.v;
+        dq = qdw.v;
+#endif
+        // Surface tangents at x_c (frame.cl surface_tangents).
+        V8 t_x, t_y;
+        {
+            V8 pw_c = v8_affine(m, Pc);
+            float3 eye = fr_now[FR_EYE].xyz;
+            V8 rel = {pw_c.x - eye.x, pw_c.y - eye.y, pw_c.z - eye.z};
+            float8 denom = v8_dot(nwv, d_c);
+            denom = abs8(denom) < 1e-6f ? (denom < 0.0f ? (float8)(-1e-6f) : (float8)(1e-6f)) : denom;
+            float8 u = v8_dot(nwv, rel) / denom;
+            float4 k = fr_now[FR_INTR];
+            float3 ddx = fr_now[FR_CAM + 0].xyz / k.x, ddy = fr_now[FR_CAM + 1].xyz / k.y;
+            float8 sx_ = v8_dot3(nwv, ddx) / denom, sy_ = v8_dot3(nwv, ddy) / denom;
+            V8 dpx = {u * (ddx.x - d_c.x * sx_), u * (ddx.y - d_c.y * sx_), u * (ddx.z - d_c.z * sx_)};
+            V8 dpy = {u * (ddy.x - d_c.x * sy_), u * (ddy.y - d_c.y * sy_), u * (ddy.z - d_c.z * sy_)};
+            t_x = v8_linear(inv, dpx);
+            t_y = v8_linear(inv, dpy);
+        }
+        // Per buffer: the center and quadrant center in its camera, the Jacobian (eq. 15), r_k.
+        __global const float4* C = r_lanes + 4 + 12 * o;
+        __global const float* intr = (__global const float*)r_lanes;
+#pragma unroll
+        for (int k = 0; k < K; ++k) {
+            float c0 = LANE(C, 0, k), c1 = LANE(C, 1, k), c2 = LANE(C, 2, k), c3 = LANE(C, 3, k);
+            float c4 = LANE(C, 4, k), c5 = LANE(C, 5, k), c6 = LANE(C, 6, k), c7 = LANE(C, 7, k);
+            float c8 = LANE(C, 8, k), c9 = LANE(C, 9, k), c10 = LANE(C, 10, k), c11 = LANE(C, 11, k);
+            float8 X = c0 * Pc.x + c1 * Pc.y + c2 * Pc.z + c3;
+            float8 Y = c4 * Pc.x + c5 * Pc.y + c6 * Pc.z + c7;
+            float8 Z = c8 * Pc.x + c9 * Pc.y + c10 * Pc.z + c11;
+            float8 dxx = c0 * t_x.x + c1 * t_x.y + c2 * t_x.z;
+            float8 dxy = c4 * t_x.x + c5 * t_x.y + c6 * t_x.z;
+            float8 dxz = c8 * t_x.x + c9 * t_x.y + c10 * t_x.z;
+            float8 dyx = c0 * t_y.x + c1 * t_y.y + c2 * t_y.z;
+            float8 dyy = c4 * t_y.x + c5 * t_y.y + c6 * t_y.z;
+            float8 dyz = c8 * t_y.x + c9 * t_y.y + c10 * t_y.z;
+            float8 iz = inv_depth8(Z);
+            float fxk = intr[0 + k], fyk = intr[4 + k];
+            float8 j00 = fxk * iz * (dxx - X * iz * dxz);
+            float8 j10 = fyk * iz * (dxy - Y * iz * dxz);
+            float8 j01 = fxk * iz * (dyx - X * iz * dyz);
+            float8 j11 = fyk * iz * (dyy - Y * iz * dyz);
+            rr[k].v = clamp8(0.5f * max8(abs8(j00) + abs8(j01), abs8(j10) + abs8(j11)), 1e-3f, 64.0f);
+            pcx[k].v = X; pcy[k].v = Y; pcz[k].v = Z;
+            pqx[k].v = c0 * Pq.x + c1 * Pq.y + c2 * Pq.z + c3;
+            pqy[k].v = c4 * Pq.x + c5 * Pq.y + c6 * Pq.z + c7;
+            pqz[k].v = c8 * Pq.x + c9 * Pq.y + c10 * Pq.z + c11;
+        }
+        // Velocity since t-1 and N_{t-1}[pi_{t-1}(p)] (frame.cl reproject, world_to_screen).
+        {
+            V8 wp = v8_affine(fr_prev + FR_OBJ + FR_OBJ_STRIDE * o, Pc);
+            V8 cp = v8_affine(fr_prev + FR_CAM, wp);
+            float4 kp = fr_prev[FR_INTR];
+            float8 izp = abs8(cp.z) > 1e-20f ? 1.0f / cp.z : (float8)(0.0f);
+            float8 spx = kp.x * cp.x * izp + kp.z, spy = kp.y * cp.y * izp + kp.w;
+            float8 ddx_ = xcx - spx, ddy_ = xcy - spy;
+            F8 vx, vy, fsx, fsy, spz;
+            vx.v = ddx_ - floor8(ddx_);
+            vy.v = ddy_ - floor8(ddy_);
+            fsx.v = floor8(spx); fsy.v = floor8(spy); spz.v = cp.z;
+            I8 ins;
+            ins.v = cp.z > 1e-6f && spx >= 0.0f && spy >= 0.0f && spx < (float)width && spy < (float)height;
+            F8 dqs;
+            dqs.v = dq;
+#pragma unroll
+            for (int j = 0; j < NL; ++j) {
+                float n_prev = 0.0f;
+                if (ins.s[j]) {
+                    int qxi = fm_iclamp((int)fsx.s[j], 0, width - 1), qyi = fm_iclamp((int)fsy.s[j], 0, height - 1);
+                    n_prev = (float)r_n_prev[qyi * width + qxi];
+                }
+                a_vx[j] = vx.s[j]; a_vy[j] = vy.s[j]; a_np[j] = n_prev; a_dq[j] = dqs.s[j];
             }
-            if (j < nvalid) c_on |= 1 << j;
         }
-        Lanes3 pq;
-        pq.x = pq.y = pq.z = (float4)(0.0f);
-        if (oq >= 0) {
-            pq = lanes_affine(r_lanes + 4 + 12 * oq, Pq.xyz);
-            if (j < nvalid) q_on |= 1 << j;
+        c_on = q_on = (1 << nvalid) - 1;
+        // }}}
+    } else {
+        // {{{ slow path: pixel by pixel (object edges, background)
+#pragma unroll
+        for (int j = 0; j < NL; ++j) {
+            int x = fm_imin(xb + j, width - 1);
+            float3 Pcv = (float3)(sx.s[j], sy.s[j], sz.s[j]);
+            float3 Nc = (float3)(nx.s[j], ny.s[j], nz.s[j]);
+            int oc = (int)sw.s[j];
+            float2 xc = (float2)((float)x + 0.5f, (float)y + 0.5f);
+#ifdef DERIVED
+            int oq = oc;
+            float3 Pqv = Pcv;
+            float dqj = 0.0f;
+            if (oc >= 0) {
+                __global const float4* m = fr_now + FR_OBJ + FR_OBJ_STRIDE * oc;
+                __global const float4* inv = m + 3;
+                float3 P = Pcv;
+                float3 pw = (float3)(g_dot3(m[0].xyz, P) + m[0].w, g_dot3(m[1].xyz, P) + m[1].w, g_dot3(m[2].xyz, P) + m[2].w);
+                float3 nwv = inv[0].xyz * Nc.x + inv[1].xyz * Nc.y + inv[2].xyz * Nc.z;
+                nwv *= 1.0f / sqrt(g_dot3(nwv, nwv));
+                float h = g_dot3(nwv, pw - fr_now[FR_EYE].xyz);
+                float4 c = plane_point(fr_now, inv, P, nw_.s[j], pw, nwv, h, xc);
+                float4 q = plane_point(fr_now, inv, P, nw_.s[j], pw, nwv, h, xc + (float2)(phx, phy));
+                Pcv = c.xyz;
+                Pqv = q.xyz;
+                dqj = q.w;
+            }
+#else
+            int oq = (int)qw.s[j];
+            float3 Pqv = (float3)(qx8.s[j], qy8.s[j], qz8.s[j]);
+            float dqj = qdw.s[j];
+#endif
+            float4 r = (float4)(0.5f);
+            Lanes3 pc;
+            pc.x = pc.y = pc.z = (float4)(0.0f);
+            float2 v = (float2)(0.0f);
+            float n_prev = 0.0f;
+            if (oc >= 0) {
+                float3 t_x, t_y;
+                g_surface_tangents(fr_now, oc, Pcv, Nc, xc, &t_x, &t_y);
+                __global const float4* C = r_lanes + 4 + 12 * oc;
+                pc = lanes_affine(C, Pcv);
+                Lanes3 dx = lanes_linear(C, t_x), dy = lanes_linear(C, t_y);
+                float4 iz = inv_depth4(pc.z);
+                float4 j00 = r_lanes[0] * iz * (dx.x - pc.x * iz * dx.z);
+                float4 j10 = r_lanes[1] * iz * (dx.y - pc.y * iz * dx.z);
+                float4 j01 = r_lanes[0] * iz * (dy.x - pc.x * iz * dy.z);
+                float4 j11 = r_lanes[1] * iz * (dy.y - pc.y * iz * dy.z);
+                r = footprint_radius4(j00, j01, j10, j11);
+                float3 sp = reproject(fr_prev, oc, Pcv);
+                float2 d = xc - sp.xy;
+                v = (float2)(d.x - fm_floor(d.x), d.y - fm_floor(d.y));
+                if (in_frustum(sp, width, height)) {
+                    int qxi = fm_iclamp((int)fm_floor(sp.x), 0, width - 1);
+                    int qyi = fm_iclamp((int)fm_floor(sp.y), 0, height - 1);
+                    n_prev = (float)r_n_prev[qyi * width + qxi];
+                }
+                if (j < nvalid) c_on |= 1 << j;
+            }
+            Lanes3 pq;
+            pq.x = pq.y = pq.z = (float4)(0.0f);
+            if (oq >= 0) {
+                pq = lanes_affine(r_lanes + 4 + 12 * oq, Pqv);
+                if (j < nvalid) q_on |= 1 << j;
+            }
+            SCATTER4(pcx, j, pc.x); SCATTER4(pcy, j, pc.y); SCATTER4(pcz, j, pc.z);
+            SCATTER4(pqx, j, pq.x); SCATTER4(pqy, j, pq.y); SCATTER4(pqz, j, pq.z);
+            SCATTER4(rr, j, r);
+            a_vx[j] = v.x; a_vy[j] = v.y; a_np[j] = n_prev; a_dq[j] = oq >= 0 ? dqj : 0.0f;
         }
-        SCATTER4(pcx, j, pc.x); SCATTER4(pcy, j, pc.y); SCATTER4(pcz, j, pc.z);
-        SCATTER4(pqx, j, pq.x); SCATTER4(pqy, j, pq.y); SCATTER4(pqz, j, pq.z);
-        SCATTER4(rr, j, r);
-        a_vx[j] = v.x; a_vy[j] = v.y; a_np[j] = n_prev;
+        // }}}
     }
 
     float8 f_acc[4], b_acc[4];  // rgb, w of the 8 pixels
@@ -343,7 +588,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         rw_b_tilde[p] = (float4)(b_tilde, ba.w);
         rw_f_tilde[p] = (float4)(fa[0].s[j], fa[1].s[j], fa[2].s[j], fa[3].s[j]);
         rw_fail[p] = fail;
-        rw_aux[p] = (float4)(a_vx[j], a_vy[j], n_prev, (float)hit);
+        rw_aux[p] = (float4)(a_vx[j], a_vy[j], n_prev, a_dq[j]);
 #ifdef DYNAMIC
         char4 ring = rw_residual_ring[p];
         float e = 0.0f;

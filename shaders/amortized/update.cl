@@ -1,8 +1,9 @@
 // Pass "update": amortized supersampling steps 2 (blend), 3 (output) and 4 (N), with the
 // adaptive alpha of eq. 21/26 (§5.1, §5.2, §5.3, §6.2).
 //
-// reads  r_sample (float4 s_t), r_n_quad (float4, w = depth_view at the quadrant center),
-//        r_b_tilde, r_f_tilde, r_fail, r_aux (from pass "gather"),
+// reads  r_sample (float4 s_t),
+//        r_b_tilde, r_f_tilde, r_fail, r_aux (from pass "gather"; aux.w = depth_view at the
+//        quadrant center),
 //        r_extra (float4 adaptive samples, §5.3), r_extra_base (int: first extra sample of the
 //        pixel, in bit order of its fail mask; -1 if none),
 //        r_alpha_slice (float n_v×n_v: alpha_tau_b(v_x, v_y) at this run's tau_b, from the
@@ -66,7 +67,7 @@ FM_INLINE void store_half4(__global half* base, int p, float4 v) {
 
 FM_INLINE float rint_pos(float x) { return (x + 0x1p23f) - 0x1p23f; }  // 0 <= x < 2^22, round half even
 
-__kernel void update(__global const float4* r_sample, __global const float4* r_n_quad,
+__kernel void update(__global const float4* r_sample,
                      __global const float4* r_b_tilde, __global const float4* r_f_tilde,
                      __global const uchar* r_fail, __global const float4* r_aux,
                      __global const float4* r_extra, __global const int* r_extra_base,
@@ -103,7 +104,7 @@ __kernel void update(__global const float4* r_sample, __global const float4* r_n
 
     // Step 2 (eq. 12): update b_i(t) in place, depth at the quadrant center of frame t.
     float3 b_new = alpha * s.xyz + (1.0f - alpha) * bt.xyz;
-    store_half4(rw_buffers + (size_t)i_t * npx * 4, p, (float4)(b_new, r_n_quad[p].w));
+    store_half4(rw_buffers + (size_t)i_t * npx * 4, p, (float4)(b_new, aux.w));
 
     // Step 3 (eq. 20) with the adaptive samples standing in for the buffers that failed (§5.3).
     float4 ft = r_f_tilde[p];

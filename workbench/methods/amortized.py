@@ -3,10 +3,10 @@
 Per frame t (i = i(t) from the irregular sequence of §5.2, or round-robin):
 
 1. one ray per pixel, at the jittered sample position x_q + g_t (x_q = x_c + φ_i the quadrant
-   center, x_c the pixel center, g Gaussian, σ = 0.2575), shaded (step 1); pass "derive"
-   (shaders/amortized/derive.cl) puts x_c and x_q on the sample's tangent plane, as the paper
-   offsets the rasterizer's interpolated reprojection coordinates (§5.1, eq. 14). `points = cast`
-   casts two more rays per pixel at x_c and x_q instead (exact at silhouettes, 3 rays per pixel);
+   center, x_c the pixel center, g Gaussian, σ = 0.2575), shaded (step 1). Pass "gather" puts
+   x_c and x_q on the sample's tangent plane, as the paper offsets the rasterizer's interpolated
+   reprojection coordinates (§5.1, eq. 14). `points = cast` casts two more rays per pixel at x_c
+   and x_q instead (exact at silhouettes, 3 rays per pixel);
 2. pass "gather" (shaders/amortized/gather.cl): reverse reprojection of x_q and x_c into each of
    the K = 4 subpixel buffers at the frame τ_k it was last written (eq. 14), tent weights with the
    Jacobian footprint r_k (eq. 13, 15, 17) as one bilinear fetch per buffer (eq. 18, 19), depth and
@@ -39,7 +39,6 @@ import numpy as np
 from workbench import rng
 from workbench.alpha_table import SIGMA_JITTER, load as load_alpha_table, update_index
 from workbench.methods.base import Method, Param
-from workbench.render import Surface
 
 K = 4
 PHI = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]], np.float32)  # SPEC §11
@@ -85,7 +84,6 @@ class AmortizedSupersampling(Method):
         self.tau: list[int | None] = [None] * K  # frame each buffer was last written
         self.last_t: int | None = None
         self._slice_key = None
-        self._derived: tuple[Surface, Surface] | None = None  # per-frame scratch of pass "derive"
 
     def state_bytes(self) -> int:
         n = self.r.width * self.r.height
@@ -108,6 +106,8 @@ class AmortizedSupersampling(Method):
         d["FRAME_STRIDE"] = d["FR_OBJ"] + d["FR_OBJ_STRIDE"] * len(self.r.scene.objects)
         if self.dynamic:
             d["DYNAMIC"] = 1
+        if self.params["points"] == "derived":
+            d["DERIVED"] = 1
         return d
 
     def _render(self, t: int):
@@ -120,8 +120,8 @@ class AmortizedSupersampling(Method):
         surf_s, sample = r.sample(t, x_q + jitter)  # step 1
         if self.params["points"] == "cast":
             surf_c, surf_q = r.cast(t, centers), r.cast(t, x_q)
-        else:
-            surf_c, surf_q = self._derive(t, surf_s, i)
+        else:  # "gather" derives both from the sample's surface (DERIVED); r_p_quad is unused
+            surf_c = surf_q = surf_s
 
         have = self.last_t is not None
         rec = [r.scene.frame_record(t, w, h), r.scene.frame_record(self.last_t if have else t, w, h)]
@@ -147,7 +147,7 @@ class AmortizedSupersampling(Method):
                   np.int32(h), self.eps_hat)
         sl, n_v = self.alpha_slice()
         k_update = g.kernel("amortized/update.cl", "update", defines)
-        g.run("update", k_update, (w, h), sample, surf_q.n_obj, self.b_tilde, self.f_tilde, self.fail, self.aux,
+        g.run("update", k_update, (w, h), sample, self.b_tilde, self.f_tilde, self.fail, self.aux,
               extra, extra_base, sl, np.int32(n_v), self.eps_hat, np.float32(self.params["tau_e"]), np.int32(w),
               np.int32(h), np.int32(i), np.int32(has_buffer), self.buffers, n_next, self.color, self.alpha, self.evals)
         self.n_buf.reverse()
@@ -167,17 +167,6 @@ class AmortizedSupersampling(Method):
         if self.dynamic:
             maps["residual"] = self.eps_hat.get().reshape(h, w)
         return self._rgb(self.color), evals, maps
-
-    def _derive(self, t: int, surf: Surface, i: int) -> tuple[Surface, Surface]:
-        """Pass "derive": the surfaces at x_c and x_q on the sample's tangent plane (§5.1)."""
-        g, n = self.r.gpu, surf.n
-        if self._derived is None or self._derived[0].n != n:
-            self._derived = tuple(Surface(g.empty((n, 4), np.float32), g.empty((n, 4), np.float32), n) for _ in range(2))
-        c, q = self._derived
-        g.run("derive", g.kernel("amortized/derive.cl", "derive", self.r.defines), (self.r.width, self.r.height),
-              surf.p_obj, surf.n_obj, self.r.frame(t), np.int32(self.r.width), np.float32(PHI[i][0]),
-              np.float32(PHI[i][1]), c.p_obj, c.n_obj, q.p_obj, q.n_obj)
-        return c, q
 
     def _lanes(self, taus: list[int]) -> np.ndarray:
         """The four buffers' frames as float4 lanes (see gather.cl): intrinsics, then per object
