@@ -3,8 +3,10 @@
 // e_0 (§6.1, eq. 23).
 //
 // Resources (K = 4 subpixel buffers b_k, each at screen resolution, offset phi_k):
-//   r_p_center, r_n_center  float4  surface at the pixel center x_c = p + 0.5 (n.w = depth_view)
-//   r_p_quad,  r_n_quad     float4  surface at the quadrant center x_q = x_c + phi_i(t)
+//   r_p_center, r_n_center  float4  DERIVED: the sample's surface at x_q + g_t (the frame's one ray);
+//                                   else the surface cast at the pixel center x_c = p + 0.5
+//                                   (pass "surface" layout: p.w = object or -1, n.w = depth_view)
+//   r_p_quad,  r_n_quad     float4  without DERIVED: the surface cast at x_q = x_c + phi_i(t)
 //   r_sample                float4  the new sample s_t at x_q + g_t (step 1)
 //   r_frames                float4  frame records: [0] frame t, [1] frame t-1, [2 + k] frame tau_k
 //                                   (the frame buffer k was last written), FRAME_STRIDE rows each
@@ -16,23 +18,33 @@
 //   rw_b_tilde              float4  b~(x_q): rgb, w = sum of tent weights of valid buffers (eq. 16/18)
 //   rw_f_tilde              float4  f~(x_c) numerator: rgb = sum w_k b_k(.), w = sum w_k (eq. 20)
 //   rw_fail                 uchar   bit k set: buffer k fails to reproject x_c (frustum or depth)
-//   rw_aux                  float4  (v_x, v_y) fractional velocity, N_{t-1}[pi_{t-1}(p)], 1 if pixel hit
+//   rw_aux                  float4  (v_x, v_y) fractional velocity, N_{t-1}[pi_{t-1}(p)], depth_view
+//                                   at x_q (what "update" stores with b_i; 0 = background)
 //   rw_residual_ring        char4   e_k ring (DYNAMIC only): slot t%4 <- s_t - b~ (8 bits, eq. 23)
 // Parameters: width, height, i = i(t), depth_tol, has_buffer (bit k: b_k written at least once).
 // Global size (ceil(width / 8), height): one work-item does 8 consecutive pixels of a row.
 //
+// DERIVED (points = derived, the default): x_c and x_q are put on the sample's tangent plane, its
+// point and shading normal at frame t, by intersecting the rays through them (plane_point). The
+// paper rasterizes once, at the jittered position, and offsets the interpolated reprojection
+// coordinates (§5.1: "the vertex shader computes the reprojection coordinates"); this is the
+// same first-order step, exact where the surface is flat over that half pixel. Where another
+// surface lies at x_c (silhouettes) it extends the sample's: the depth test then fails against the
+// buffers and §5.3's adaptive samples, real rays, take over. It saves two of three ray casts.
+//
 // Why 8 pixels per work-item: on PoCL the work-group loop does not vectorize code like this, so
-// the per-buffer steps (reproject, tent weights, eq. 18-19 fetch positions, texel addressing)
-// run as explicit float8 SIMD over the 8 pixels, one buffer at a time, and so does the bilinear
-// blend of the fetched texels (rgb and depth as float8 planes). The per-pixel Jacobian (the four
-// buffers as float4 lanes) and the texel reads (one 64-bit word per texel) stay per pixel. Avoided
-// because they are library calls on PoCL: scalar math built-ins, dot() in the tangents,
-// vload*/vstore*/vload_half* (private arrays are unions, halves are converted by halves_to_float8).
-// Lanes past the row's end compute on the last pixel and are not stored. Same operations in the
-// same order as the former one-pixel form; its outputs were matched bit for bit on the brick pan,
-// disocclusion and moving-light sessions. A reconstruction whose live lanes all fetch exactly on a
-// texel (r <= 1/2: step 2 without zoom) reads one texel instead of four (reconstruct8); matched
-// bit for bit against the four-texel form on brick pan, brick zoom, disocclusion and moving light.
+// everything runs as explicit float8 SIMD over 8 pixels of a row. When all 8 see one object (the
+// common case) the whole per-pixel setup does (derivation, tangents, the four buffers' Jacobians
+// and footprints, the reprojection into t-1): the object's matrices are then scalars. Otherwise
+// (object edges, background) the setup goes pixel by pixel with the four buffers as float4 lanes.
+// The per-buffer steps (reproject, tent weights, eq. 18-19 fetch positions, texel addressing, the
+// bilinear blend as rgb and depth float8 planes) are float8 either way; only the texel reads (one
+// 64-bit word per texel) are per pixel. Avoided because they are library calls on PoCL: scalar
+// math built-ins, dot(), vload*/vstore*/vload_half* (private arrays are unions, halves are
+// converted by halves_to_float8), per-lane loops to build lane masks (mask_bits8). Lanes past the
+// row's end compute on the last pixel and are not stored. A reconstruction whose live lanes all
+// fetch exactly on a texel (r <= 1/2: step 2 without zoom) reads one texel instead of four.
+// Both setup paths are held to the float64 reference (tests/test_amortized_reference.py).
 
 #include "common/frame.cl"
 #include "common/fetch.cl"
@@ -51,6 +63,17 @@ FM_INLINE float8 max8(float8 a, float8 b) { return a > b ? a : b; }
 FM_INLINE float8 clamp8(float8 x, float lo, float hi) { return min8(max8(x, (float8)(lo)), (float8)(hi)); }
 FM_INLINE int8 iclamp8(int8 x, int lo, int hi) { return x < lo ? (int8)(lo) : (x > hi ? (int8)(hi) : x); }
 FM_INLINE float8 floor8(float8 x) { float8 t = convert_float8(convert_int8_rtz(x)); return t > x ? t - 1.0f : t; }
+
+// Lane masks (int8, -1 = on) and their bits (bit j = lane j), with vector operations: the
+// element-by-element loops these replace cost ~8 scalar operations per mask per reconstruction.
+#define LANE_BITS ((int8)(1, 2, 4, 8, 16, 32, 64, 128))
+FM_INLINE uint mask_bits8(int8 m) {
+    int8 b = m & LANE_BITS;
+    int4 c = b.lo | b.hi;
+    int2 d = c.lo | c.hi;
+    return (uint)(d.x | d.y);
+}
+FM_INLINE int8 bits_mask8(uint bits) { return ((int8)((int)bits) & LANE_BITS) != 0; }
 
 typedef struct { float4 x, y, z; } Lanes3;
 // 8 lanes as a vector or element by element (vload8/vstore8 on private arrays are library calls on PoCL).
@@ -76,7 +99,8 @@ inline Lanes3 lanes_linear(__global const float4* C, float3 v) {
 
 inline float4 inv_depth4(float4 z) { return (z > 1e-20f || z < -1e-20f) ? 1.0f / z : (float4)(0.0f); }
 FM_INLINE float8 inv_depth8(float8 z) { return (z > 1e-20f || z < -1e-20f) ? 1.0f / z : (float8)(0.0f); }
-FM_INLINE float8 tent8(float8 d, float8 r) { return clamp8(1.0f - abs8(d) / r, 0.0f, 1.0f); }
+// eq. 13 along one axis with the reciprocal radius (one division per reconstruction, not four).
+FM_INLINE float8 tent8(float8 d, float8 inv_r) { return clamp8(1.0f - abs8(d) * inv_r, 0.0f, 1.0f); }
 
 inline float4 footprint_radius4(float4 j00, float4 j01, float4 j10, float4 j11) {
     return clamp4(0.5f * max4(abs4(j00) + abs4(j01), abs4(j10) + abs4(j11)), 1e-3f, 64.0f);
@@ -121,8 +145,9 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     float8 ux = sx - phx - 0.5f, uy = sy - phy - 0.5f;
     float8 qx = floor8(ux), qy = floor8(uy);
     float8 fx = ux - qx, fy = uy - qy;
-    float8 wx0 = tent8(fx, R), wx1 = tent8(1.0f - fx, R);
-    float8 wy0 = tent8(fy, R), wy1 = tent8(1.0f - fy, R);
+    float8 inv_r = 1.0f / R;
+    float8 wx0 = tent8(fx, inv_r), wx1 = tent8(1.0f - fx, inv_r);
+    float8 wy0 = tent8(fy, inv_r), wy1 = tent8(1.0f - fy, inv_r);
     float8 wxs = wx0 + wx1, wys = wy0 + wy1;
     float8 w = wxs * wys;
     float8 pos_x = qx + (wxs > 0.0f ? wx1 / wxs : (float8)(0.0f));
@@ -134,12 +159,7 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     int8 x0 = iclamp8(ix, 0, width - 1), x1 = iclamp8(ix + 1, 0, width - 1);
     int8 y0 = iclamp8(iy, 0, height - 1) * width, y1 = iclamp8(iy + 1, 0, height - 1) * width;
     int8 on = inside & (w > 0.0f);
-    I8 on_s;
-    on_s.v = on;
-    uint live = 0;
-#pragma unroll
-    for (int j = 0; j < NL; ++j) live |= on_s.s[j] ? 1u << j : 0u;
-    live &= (uint)lanes_on;
+    uint live = mask_bits8(on) & (uint)lanes_on;
     if (live == 0u) return 0u;  // no lane to fetch (background, off-screen, zero-weight tents)
     I8 i00, i01, i10, i11;
     i00.v = y0 + x0; i01.v = y0 + x1; i10.v = y1 + x0; i11.v = y1 + x1;
@@ -154,11 +174,7 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     // alone gives the same bits (a + (b - a) * 0 = a, and the min depth is a's): one load and
     // one half conversion per channel instead of four. Step 2 (r = r_k, ~1/2 without zoom) takes
     // this path almost always; step 3 (2 r_k) almost never.
-    I8 on_texel;
-    on_texel.v = (bfx == 0.0f) & (bfy == 0.0f);
-    uint exact = 0;
-#pragma unroll
-    for (int j = 0; j < NL; ++j) exact |= on_texel.s[j] ? 1u << j : 0u;
+    uint exact = mask_bits8((bfx == 0.0f) & (bfy == 0.0f));
     if ((exact & live) == live) {
 #pragma unroll
         for (int j = 0; j < NL; ++j) ta.s[j] = ub[i00.s[j]];
@@ -193,22 +209,15 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
 FM_INLINE uint finish_reconstruct8(int8 on, uint live, float8 md, float8* v, float8 Z, float8 w, float depth_tol,
                                    float8* acc) {
     int8 pass = on & (md > 0.0f) & (abs8(Z - v[3]) <= depth_tol * abs8(Z));
-    I8 ps;
-    ps.v = pass;
-    uint ok = 0;
-#pragma unroll
-    for (int j = 0; j < NL; ++j) ok |= ps.s[j] ? 1u << j : 0u;
-    ok &= live;
-    I8 okv;
-#pragma unroll
-    for (int j = 0; j < NL; ++j) okv.s[j] = (ok >> j) & 1u ? -1 : 0;
+    uint ok = mask_bits8(pass) & live;
+    int8 okv = bits_mask8(ok);
     float8 wr = w * v[0];
     float8 wg = w * v[1];
     float8 wb = w * v[2];
-    acc[0] = okv.v ? acc[0] + wr : acc[0];
-    acc[1] = okv.v ? acc[1] + wg : acc[1];
-    acc[2] = okv.v ? acc[2] + wb : acc[2];
-    acc[3] = okv.v ? acc[3] + w : acc[3];
+    acc[0] = okv ? acc[0] + wr : acc[0];
+    acc[1] = okv ? acc[1] + wg : acc[1];
+    acc[2] = okv ? acc[2] + wb : acc[2];
+    acc[3] = okv ? acc[3] + w : acc[3];
     return ok;
 }
 
@@ -367,11 +376,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
 #ifndef DERIVED
     same &= convert_int8(qw.v) == o0;
 #endif
-    I8 same_s;
-    same_s.v = same;
-    int uniform = o0 >= 0;
-#pragma unroll
-    for (int j = 0; j < NL; ++j) uniform &= same_s.s[j] != 0;
+    int uniform = o0 >= 0 && mask_bits8(same) == 0xFFu;
 
     if (uniform) {
         // {{{ fast path: one object under all 8 pixels (the common case), everything as float8

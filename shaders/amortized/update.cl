@@ -14,13 +14,17 @@
 //        rw_n_next (uchar N_t, eq. 8), rw_color (float4 f_t, eq. 20),
 //        rw_alpha (float alpha_t = min(1, K max(...)), rw_evals (uchar: 1 + extra evaluations)
 // In-place writing of b_i(t) is safe: every read of the buffers happened in pass "gather".
+// Global size (ceil(width / 8), height): one work-item does 8 consecutive pixels of a row as
+// float8 SIMD (PoCL does not vectorize the one-pixel form's work-group loop: "value used outside
+// the loop"), lanes past the row's end compute on the last pixel and are not stored; the rare
+// pixels with adaptive samples (§5.3) add them lane by lane.
 //
 // No OpenCL built-in calls (fmax, clamp, floor, mix, rint, popcount, vstore_half4): on PoCL each
-// is a library call that keeps the work-group loop from vectorizing (common/fastmath.cl). Their
-// inline forms give the same bits: mix(a, b, f) is a + (b - a) f by definition, rint is the
-// 2^23 add-subtract (round to nearest even, exact for 0 <= x < 2^22), float_to_half is
-// vstore_half's round-to-nearest-even conversion. Measured at 512×384: 7.6 ms before, see
-// BENCHMARKS.md for after.
+// is a library call (common/fastmath.cl). Their inline forms give the same bits: mix(a, b, f) is
+// a + (b - a) f by definition, rint is the 2^23 add-subtract (round to nearest even, exact for
+// 0 <= x < 2^22), float_to_half is vstore_half's round-to-nearest-even conversion.
+// At 512×384 on the 2-core PoCL device: 7.6 ms with the built-ins, 5.0 ms without, one pixel per
+// work-item; see BENCHMARKS.md for this form.
 
 #include "common/fastmath.cl"
 
@@ -67,6 +71,49 @@ FM_INLINE void store_half4(__global half* base, int p, float4 v) {
 
 FM_INLINE float rint_pos(float x) { return (x + 0x1p23f) - 0x1p23f; }  // 0 <= x < 2^22, round half even
 
+#define NL 8
+typedef union { float8 v; float s[NL]; } F8;
+typedef union { int8 v; int s[NL]; } I8;
+typedef union { uint8 v; uint s[NL]; } U8;
+FM_INLINE float8 min8(float8 a, float8 b) { return a < b ? a : b; }
+FM_INLINE float8 max8(float8 a, float8 b) { return a > b ? a : b; }
+FM_INLINE float8 clamp8(float8 x, float lo, float hi) { return min8(max8(x, (float8)(lo)), (float8)(hi)); }
+FM_INLINE float8 abs8(float8 x) { return x < 0.0f ? -x : x; }
+FM_INLINE float8 floor8(float8 x) { float8 t = convert_float8(convert_int8_rtz(x)); return t > x ? t - 1.0f : t; }
+FM_INLINE int8 imin8(int8 a, int b) { return a < b ? a : (int8)(b); }
+
+// alpha_tau_b for 8 lanes: the addressing as int8, the four taps read lane by lane.
+FM_INLINE float8 alpha_tau_b8(__global const float* slice, int n_v, float8 vx, float8 vy) {
+    float8 ux = clamp8(vx, 0.0f, 1.0f) * (float)(n_v - 1), uy = clamp8(vy, 0.0f, 1.0f) * (float)(n_v - 1);
+    float8 qx = floor8(ux), qy = floor8(uy);
+    float8 fx = ux - qx, fy = uy - qy;
+    int8 x0 = imin8(convert_int8(qx), n_v - 1), y0 = imin8(convert_int8(qy), n_v - 1);
+    int8 x1 = imin8(x0 + 1, n_v - 1), y1 = imin8(y0 + 1, n_v - 1);
+    I8 ia, ib, ic, id;
+    ia.v = y0 * n_v + x0; ib.v = y0 * n_v + x1; ic.v = y1 * n_v + x0; id.v = y1 * n_v + x1;
+    F8 a, b, c, d;
+#pragma unroll
+    for (int j = 0; j < NL; ++j) {
+        a.s[j] = slice[ia.s[j]]; b.s[j] = slice[ib.s[j]]; c.s[j] = slice[ic.s[j]]; d.s[j] = slice[id.s[j]];
+    }
+    float8 top = a.v + (b.v - a.v) * fx, bottom = c.v + (d.v - c.v) * fx;
+    return top + (bottom - top) * fy;
+}
+
+// float_to_half for 8 lanes (the same branches as selects).
+#pragma OPENCL FP_CONTRACT OFF
+FM_INLINE uint8 float_to_half8(float8 f) {
+    uint8 x = as_uint8(f);
+    uint8 sign = (x >> 16) & 0x8000u;
+    uint8 ax = x & 0x7fffffffu;
+    uint8 big = ax > 0x7f800000u ? (uint8)(0x7e00u) : (uint8)(0x7c00u);
+    uint8 sub = as_uint8(as_float8(ax) + 0.5f) - 0x3f000000u;
+    uint8 nrm = (ax + 0xc8000fffu + ((ax >> 13) & 1u)) >> 13;
+    uint8 h = ax >= 0x47800000u ? big : (ax < 0x38800000u ? sub : nrm);
+    return h | sign;
+}
+#pragma OPENCL FP_CONTRACT ON
+
 __kernel void update(__global const float4* r_sample,
                      __global const float4* r_b_tilde, __global const float4* r_f_tilde,
                      __global const uchar* r_fail, __global const float4* r_aux,
@@ -76,68 +123,101 @@ __kernel void update(__global const float4* r_sample,
                      int width, int height, int i_t, int has_buffer,
                      __global half* rw_buffers, __global uchar* rw_n_next, __global float4* rw_color,
                      __global float* rw_alpha, __global uchar* rw_evals) {
-    int x = get_global_id(0), y = get_global_id(1);
-    int p = y * width + x;
+    int xb = get_global_id(0) * NL, y = get_global_id(1);
+    if (xb >= width) return;
+    int nvalid = fm_imin(NL, width - xb);
     int npx = width * height;
-    float4 s = r_sample[p];
-    float4 bt = r_b_tilde[p];
-    float4 aux = r_aux[p];
-    float n_prev = aux.z;
+    int row = y * width;
+
+    F8 sr, sg, sb, btr, btg, btb, btw, vx, vy, np, dq, ftr, ftg, ftb, ftw, eps;
+    I8 fl, base;
+    int any_extra = 0;
+#pragma unroll
+    for (int j = 0; j < NL; ++j) {
+        int p = row + fm_imin(xb + j, width - 1);
+        float4 s = r_sample[p], bt = r_b_tilde[p], aux = r_aux[p], ft = r_f_tilde[p];
+        sr.s[j] = s.x; sg.s[j] = s.y; sb.s[j] = s.z;
+        btr.s[j] = bt.x; btg.s[j] = bt.y; btb.s[j] = bt.z; btw.s[j] = bt.w;
+        vx.s[j] = aux.x; vy.s[j] = aux.y; np.s[j] = aux.z; dq.s[j] = aux.w;
+        ftr.s[j] = ft.x; ftg.s[j] = ft.y; ftb.s[j] = ft.z; ftw.s[j] = ft.w;
+        fl.s[j] = r_fail[p];
+        base.s[j] = r_extra_base[p];
+        any_extra |= base.s[j] >= 0;
+#ifdef DYNAMIC
+        eps.s[j] = r_eps_hat[p];
+#endif
+    }
+    float8 n_prev = np.v;
 
     // alpha (eq. 21, 26): a per-pixel rate in units of 1/(N+1); the buffer blend is K times it.
     // N and the rate belong to the pixel (all K buffers); a pixel never seen before starts at
     // rate 1, N = 1 (§4.2.1).
-    float rate = 1.0f;
-    if (n_prev > 0.0f) {
-        rate = fm_max(1.0f / (n_prev + 1.0f), alpha_tau_b(r_alpha_slice, n_v, aux.xy));
+    int8 seen = n_prev > 0.0f;
+    float8 rate = max8(1.0f / (n_prev + 1.0f), alpha_tau_b8(r_alpha_slice, n_v, vx.v, vy.v));
 #ifdef DYNAMIC
-        float eps = fm_abs(r_eps_hat[p]);
-        float a_eps = eps > tau_e ? 1.0f - tau_e / eps : 0.0f;  // eq. 27
-        rate = fm_max(rate, a_eps);
+    float8 e = abs8(eps.v);
+    float8 a_eps = e > tau_e ? 1.0f - tau_e / e : (float8)(0.0f);  // eq. 27
+    rate = max8(rate, a_eps);
 #endif
-        rate = fm_min(rate, 1.0f);
-    }
+    rate = seen ? min8(rate, (float8)(1.0f)) : (float8)(1.0f);
     // With no history weight at the quadrant center (e.g. in frames 1-3 the buffers already
     // written sit on the zero edge of the r = 0.5 tent), b_i(t) takes the sample alone, but the
     // pixel's N still counts it (eq. 8 below).
-    float alpha = bt.w > 0.0f ? fm_min(1.0f, (float)K * rate) : 1.0f;
+    float8 alpha = btw.v > 0.0f ? min8((float8)(1.0f), (float)K * rate) : (float8)(1.0f);
 
     // Step 2 (eq. 12): update b_i(t) in place, depth at the quadrant center of frame t.
-    float3 b_new = alpha * s.xyz + (1.0f - alpha) * bt.xyz;
-    store_half4(rw_buffers + (size_t)i_t * npx * 4, p, (float4)(b_new, aux.w));
+    float8 one_a = 1.0f - alpha;
+    U8 h0, h1;
+    h0.v = float_to_half8(alpha * sr.v + one_a * btr.v) | (float_to_half8(alpha * sg.v + one_a * btg.v) << 16);
+    h1.v = float_to_half8(alpha * sb.v + one_a * btb.v) | (float_to_half8(dq.v) << 16);
+    __global uint2* plane_i = (__global uint2*)(rw_buffers + (size_t)i_t * npx * 4);
 
     // Step 3 (eq. 20) with the adaptive samples standing in for the buffers that failed (§5.3).
-    float4 ft = r_f_tilde[p];
-    uchar fail = r_fail[p];
-    int n_fail = (fail & 1) + ((fail >> 1) & 1) + ((fail >> 2) & 1) + ((fail >> 3) & 1);
-    int n_ok = K - n_fail;
-    float w_extra = (n_ok > 0 && ft.w > 0.0f) ? ft.w / (float)n_ok : 1.0f;
-    int base = r_extra_base[p];
-    float3 acc = ft.xyz;
-    float wsum = ft.w;
-    if (base >= 0) {
-        int j = 0;
-        for (int k = 0; k < K; ++k) {
-            if (!(fail & (1 << k))) continue;
-            float4 e = r_extra[base + j++];
-            acc += w_extra * e.xyz;
-            wsum += w_extra;
-            // A buffer never written before starts from its own adaptive sample (taken at its
-            // quadrant, p + phi_k + g): first sight, alpha = 1, for that buffer (§4.2.1).
-            if (!(has_buffer & (1 << k)) && k != i_t) store_half4(rw_buffers + (size_t)k * npx * 4, p, e);
+    int8 f = fl.v;
+    int8 n_fail = (f & 1) + ((f >> 1) & 1) + ((f >> 2) & 1) + ((f >> 3) & 1);
+    int8 n_ok = K - n_fail;
+    float8 w_extra = (n_ok > 0 && ftw.v > 0.0f) ? ftw.v / convert_float8(n_ok) : (float8)(1.0f);
+    F8 accr = ftr, accg = ftg, accb = ftb, wsum = ftw;
+    if (any_extra) {
+        F8 we;
+        we.v = w_extra;
+        for (int j = 0; j < nvalid; ++j) {
+            if (base.s[j] < 0) continue;
+            int p = row + xb + j, m = 0;
+            for (int k = 0; k < K; ++k) {
+                if (!(fl.s[j] & (1 << k))) continue;
+                float4 ex = r_extra[base.s[j] + m++];
+                accr.s[j] += we.s[j] * ex.x; accg.s[j] += we.s[j] * ex.y; accb.s[j] += we.s[j] * ex.z;
+                wsum.s[j] += we.s[j];
+                // A buffer never written before starts from its own adaptive sample (taken at its
+                // quadrant, p + phi_k + g): first sight, alpha = 1, for that buffer (§4.2.1).
+                if (!(has_buffer & (1 << k)) && k != i_t) store_half4(rw_buffers + (size_t)k * npx * 4, p, ex);
+            }
         }
     }
-    float3 f = s.xyz;
-    if (wsum > 0.0f) {
-        float3 f_tilde = acc / wsum;
-        f = (alpha / (float)K) * s.xyz + (1.0f - alpha / (float)K) * f_tilde;
-    }
-    rw_color[p] = (float4)(f, 1.0f);
+    int8 have = wsum.v > 0.0f;
+    float8 iw = have ? 1.0f / wsum.v : (float8)(0.0f);
+    float8 ak = alpha / (float)K, one_ak = 1.0f - ak;
+    F8 cr, cg, cb;
+    cr.v = have ? ak * sr.v + one_ak * (accr.v * iw) : sr.v;
+    cg.v = have ? ak * sg.v + one_ak * (accg.v * iw) : sg.v;
+    cb.v = have ? ak * sb.v + one_ak * (accb.v * iw) : sb.v;
 
     // Step 4 (eq. 8): N_t = (a^2 + (1 - a)^2 / N_{t-1})^-1 with the per-pixel rate a.
-    float n_next = 1.0f;
-    if (rate < 1.0f && n_prev > 0.0f) n_next = 1.0f / (rate * rate + (1.0f - rate) * (1.0f - rate) / n_prev);
-    rw_n_next[p] = (uchar)fm_clamp(rint_pos(fm_min(n_next, 1e6f)), 1.0f, 255.0f);
-    rw_alpha[p] = alpha;
-    rw_evals[p] = (uchar)(1 + (base >= 0 ? n_fail : 0));
+    float8 one_r = 1.0f - rate;
+    float8 n_safe = seen ? n_prev : (float8)(1.0f);
+    float8 n_next = (rate < 1.0f && seen) ? 1.0f / (rate * rate + one_r * one_r / n_safe) : (float8)(1.0f);
+    F8 nn, al;
+    nn.v = clamp8(min8(n_next, (float8)(1e6f)) + 0x1p23f - 0x1p23f, 1.0f, 255.0f);
+    al.v = alpha;
+    I8 ev;
+    ev.v = 1 + (base.v >= 0 ? n_fail : (int8)(0));
+    for (int j = 0; j < nvalid; ++j) {
+        int p = row + xb + j;
+        plane_i[p] = (uint2)(h0.s[j], h1.s[j]);
+        rw_color[p] = (float4)(cr.s[j], cg.s[j], cb.s[j], 1.0f);
+        rw_n_next[p] = (uchar)nn.s[j];
+        rw_alpha[p] = al.s[j];
+        rw_evals[p] = (uchar)ev.s[j];
+    }
 }

@@ -147,7 +147,7 @@ class AmortizedSupersampling(Method):
                   np.int32(h), self.eps_hat)
         sl, n_v = self.alpha_slice()
         k_update = g.kernel("amortized/update.cl", "update", defines)
-        g.run("update", k_update, (w, h), sample, self.b_tilde, self.f_tilde, self.fail, self.aux,
+        g.run("update", k_update, (-(-w // 8), h), sample, self.b_tilde, self.f_tilde, self.fail, self.aux,
               extra, extra_base, sl, np.int32(n_v), self.eps_hat, np.float32(self.params["tau_e"]), np.int32(w),
               np.int32(h), np.int32(i), np.int32(has_buffer), self.buffers, n_next, self.color, self.alpha, self.evals)
         self.n_buf.reverse()
