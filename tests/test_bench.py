@@ -43,6 +43,11 @@ def test_settings_sweep_each_knob():
     assert not any("tau_e" in x.label for x in sets), "brick pan has static shading"
     assert [x.label for x in sets if x.is_default] == ["noaa", "jittered", "ss2", "ss3", "ss4", "amortized"]
     assert len(set(labels)) == len(labels)
+    # The variant with the pixel and quadrant centers cast, once; none where the session already casts.
+    assert [x.param_dict for x in sets if x.label == "amortized points=cast"] == [{"points": "cast"}]
+    s.params["amortized"] = {"points": "cast"}
+    assert not any(x.label.endswith("points=cast") for x in bench.settings(s))
+    s.params.pop("amortized")
     assert [x.label for x in bench.settings(s, sweep=False)] == list(s.methods)
     dyn = tiny_session(SESSIONS / "moving_light.toml", methods=("amortized",))
     assert dyn.scene.dynamic_shading

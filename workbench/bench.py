@@ -52,6 +52,9 @@ SWEEPS: dict[str, dict[str, tuple[float, ...]]] = {
     "amortized": {"tau_b": (0.1, 0.15, 0.3, 0.5), "tau_e": (0.005, 0.01, 0.05)},
     "taa": {"alpha": (0.05, 0.2)},
 }
+# Choices that are not a knob to sweep but change the cost: amortized with its two extra rays per
+# pixel cast (exact at silhouettes) against the surfaces derived from the sample (the default).
+VARIANTS: dict[str, dict[str, tuple[str, ...]]] = {"amortized": {"points": ("cast",)}}
 STRATIFIED = ("ss2", "ss3", "ss4")
 # `workbench bench` with no session: the paper's three brick motions (§7, Fig. 11).
 DEFAULT_SESSIONS = [Path(__file__).resolve().parent.parent / "sessions" / f"brick_{m}.toml"
@@ -113,6 +116,11 @@ def settings(session: Session, sweep: bool = True) -> list[Setting]:
                     continue
                 p = dict(base, **{name: v})
                 out.append(Setting(f"{key} {name}={v:g}", key, tuple(sorted(p.items()))))
+        for name, choices in VARIANTS.get(key, {}).items():
+            for v in choices:
+                if name in cls.PARAMS and v != base.get(name, cls.PARAMS[name].default):
+                    p = dict(base, **{name: v})
+                    out.append(Setting(f"{key} {name}={v}", key, tuple(sorted(p.items()))))
     return out
 
 
@@ -390,6 +398,8 @@ def chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
                 for r in sweep[1:]:
                     by_knob.setdefault(r["method"].split(" ", 1)[1].split("=")[0], []).append(r)
                 for knob, rs in by_knob.items():
+                    if knob not in SWEEPS.get(key, {}):
+                        continue  # a variant (VARIANTS), not a knob: a point, no line
                     rs = sorted(rs + [sweep[0]], key=lambda r: _knob_value(r, knob))
                     ax.plot([r[cost] for r in rs], [r["psnr"] for r in rs], "-", lw=0.6, color=_color(key), zorder=2)
         seen = set()
