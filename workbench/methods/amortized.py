@@ -81,6 +81,7 @@ class AmortizedSupersampling(Method):
         self.color = g.empty((n, 4), np.float32)
         self.alpha = g.empty((n,), np.float32)
         self.evals = g.empty((n,), np.uint8)
+        self.e_min = g.empty((n,) if self.dynamic else (1,), np.int8)  # residual scratch (eq. 24)
         self.tau: list[int | None] = [None] * K  # frame each buffer was last written
         self.last_t: int | None = None
         self._slice_key = None
@@ -143,7 +144,8 @@ class AmortizedSupersampling(Method):
         extra, extra_base = self._adaptive_samples(t, centers)
 
         if self.dynamic:
-            g.run("residual", g.kernel("amortized/residual.cl", "residual"), (w, h), self.ring, np.int32(w),
+            g.run("residual", g.kernel("amortized/residual.cl", "residual_min"), (w * h,), self.ring, self.e_min)
+            g.run("residual", g.kernel("amortized/residual.cl", "residual"), (w, h), self.e_min, np.int32(w),
                   np.int32(h), self.eps_hat)
         sl, n_v = self.alpha_slice()
         k_update = g.kernel("amortized/update.cl", "update", defines)
