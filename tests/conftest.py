@@ -122,6 +122,20 @@ def make_scene(objects: list[dict[str, Any]], camera: dict[str, Any] | None = No
     return Scene.from_dict(scene_dict(objects, camera, **kw))
 
 
+# A wood box sliding in front of a brick wall with background around it, under a panning camera:
+# the scene the history methods (jittered, taa) are held to their references on.
+SLIDING_BOX = {"name": "box", "mesh": "box", "size": [1.5, 1.5, 0.5], "translate": [-0.5, 0, 1], "material": "wood",
+               "motion": {"type": "translate", "velocity": [0.25, 0.05, 0]}}
+FAST_PAN_CAMERA = {"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40,
+                   "motion": {"type": "pan", "velocity": [0.1, 0.04, 0]}}
+
+
+@pytest.fixture(scope="session")
+def sliding_box_scene():
+    """A brick wall with background around it, a box sliding in front of it, and a panning camera."""
+    return make_scene([wall(size=[5, 3.6]), SLIDING_BOX], FAST_PAN_CAMERA)
+
+
 # }}}
 
 

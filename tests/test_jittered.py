@@ -11,17 +11,7 @@ from reference import jittered as ref
 from workbench import rng
 from workbench.methods.jittered import JitteredReprojection
 
-W, H = 64, 48
-
-BOX = {"name": "box", "mesh": "box", "size": [1.5, 1.5, 0.5], "translate": [-0.5, 0, 1], "material": "wood",
-       "motion": {"type": "translate", "velocity": [0.25, 0.05, 0]}}
-PAN = {"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40, "motion": {"type": "pan", "velocity": [0.1, 0.04, 0]}}
-
-
-@pytest.fixture(scope="module")
-def moving_scene():
-    """A brick wall with background around it, a box sliding in front of it, and a panning camera."""
-    return make_scene([wall(size=[5, 3.6]), BOX], PAN)
+W, H = 64, 48  # the sliding_box_scene fixture's size (conftest)
 
 
 def frame_inputs(r, seed, t):
@@ -34,16 +24,16 @@ def frame_inputs(r, seed, t):
 
 
 @pytest.mark.parametrize("alpha,depth_tol", [(0.3, 0.01), (0.1, 0.002)])
-def test_update_matches_reference(gpu, moving_scene, alpha, depth_tol):
+def test_update_matches_reference(gpu, sliding_box_scene, alpha, depth_tol):
     """Frame by frame, history, colour and fail mask equal the reference computed from the same inputs."""
-    r = renderer(moving_scene, (W, H), gpu)
+    r = renderer(sliding_box_scene, (W, H), gpu)
     seed = 7
     m = JitteredReprojection(r, seed=seed, alpha=alpha, depth_tol=depth_tol)
     fails = []
     for t in range(6):
         hist_before = m.hist[0].get().copy()
         have = m.last_t is not None
-        frame_prev = moving_scene.frame_record(m.last_t if have else t, W, H)
+        frame_prev = sliding_box_scene.frame_record(m.last_t if have else t, W, H)
         out = m.render(t)
         hist_after = m.hist[0].get()
         fail = m.fail.get()
@@ -72,9 +62,9 @@ def test_update_matches_reference(gpu, moving_scene, alpha, depth_tol):
         assert 0.005 < frac < 0.3, f"frame {t}: disocclusion and the entering edge fail, the rest reprojects ({frac})"
 
 
-def test_first_frame_is_the_sample(gpu, moving_scene):
+def test_first_frame_is_the_sample(gpu, sliding_box_scene):
     """With no history the output is the jittered sample itself (α = 1) and the history holds its depth."""
-    r = renderer(moving_scene, (W, H), gpu)
+    r = renderer(sliding_box_scene, (W, H), gpu)
     m = JitteredReprojection(r, seed=3, alpha=0.2)
     out = m.render(4)
     sample, _, n_c = frame_inputs(r, 3, 4)

@@ -26,17 +26,7 @@ from workbench.methods import make_method
 from workbench.methods.taa import TemporalAA, halton_offset
 from workbench.scene import FRAME_LAYOUT, Scene
 
-W, H = 64, 48
-
-BOX = {"name": "box", "mesh": "box", "size": [1.5, 1.5, 0.5], "translate": [-0.5, 0, 1], "material": "wood",
-       "motion": {"type": "translate", "velocity": [0.25, 0.05, 0]}}
-PAN = {"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40, "motion": {"type": "pan", "velocity": [0.1, 0.04, 0]}}
-
-
-@pytest.fixture(scope="module")
-def moving_scene():
-    """A brick wall with background around it, a box sliding in front of it, and a panning camera."""
-    return make_scene([wall(size=[5, 3.6]), BOX], PAN)
+W, H = 64, 48  # the sliding_box_scene fixture's size (conftest)
 
 
 # {{{ helpers
@@ -92,15 +82,15 @@ def test_halton_offsets():
 
 
 @pytest.mark.parametrize("alpha,gamma,depth_tol", [(0.1, 1.0, 0.01), (0.3, 0.5, 0.002)])
-def test_update_matches_reference(gpu, moving_scene, alpha, gamma, depth_tol):
+def test_update_matches_reference(gpu, sliding_box_scene, alpha, gamma, depth_tol):
     """Frame by frame, history, colour and fail mask equal the reference computed from the same inputs."""
-    r = renderer(moving_scene, (W, H), gpu)
+    r = renderer(sliding_box_scene, (W, H), gpu)
     m = TemporalAA(r, seed=7, alpha=alpha, gamma=gamma, depth_tol=depth_tol)
     clipped = []
     for t in range(6):
         hist_before = m.hist[0].get().copy()
         have = m.last_t is not None
-        frame_prev = moving_scene.frame_record(m.last_t if have else t, W, H)
+        frame_prev = sliding_box_scene.frame_record(m.last_t if have else t, W, H)
         out = m.render(t)
         hist_after = m.hist[0].get()
         fail = m.fail.get()
@@ -131,9 +121,9 @@ def test_update_matches_reference(gpu, moving_scene, alpha, gamma, depth_tol):
     assert all(0.05 < c < 0.95 for c in clipped), clipped
 
 
-def test_first_frame_is_the_sample(gpu, moving_scene):
+def test_first_frame_is_the_sample(gpu, sliding_box_scene):
     """With no history the output is the jittered sample itself (α = 1) and the history holds its depth."""
-    r = renderer(moving_scene, (W, H), gpu)
+    r = renderer(sliding_box_scene, (W, H), gpu)
     m = TemporalAA(r, seed=3)
     out = m.render(4)
     sample, p_c, n_c = frame_inputs(r, m, 4)
