@@ -37,8 +37,8 @@ from reference import amortized as ref
 from gpu.context import SHADER_DIR
 from workbench.alpha_table import update_index
 from workbench.methods.amortized import K, AmortizedSupersampling
-from workbench.render import Renderer
-from workbench.scene import FRAME_LAYOUT, Scene
+from workbench.render import KERNEL_DEFINES, Renderer
+from workbench.scene import Scene
 
 W, H = 40, 30
 SEED = 5
@@ -407,7 +407,7 @@ def test_bilinear_form_is_the_tent_sum_kernel(gpu):
     """gather.cl's reconstruct8 (tent weights, separable eq. 19, one bilinear fetch per buffer) gives
     w_k b(⌊p_k⌋ + o_k) equal to the reference's 16-tap sum and w_k to 1e-6 (float32), for each buffer's φ_k,
     o_k = 1 and w_k = 0 included; a zero-weight tent fails, every other one passes (depths all 1)."""
-    defines = dict(FRAME_LAYOUT)
+    defines = dict(KERNEL_DEFINES)
     defines["FRAME_STRIDE"] = defines["FR_OBJ"] + defines["FR_OBJ_STRIDE"]
     opts = [f"-I{SHADER_DIR}"] + [f"-D{k}={v}" for k, v in defines.items()]
     prg = cl.Program(gpu.ctx, PROBE).build(options=opts)

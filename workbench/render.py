@@ -26,6 +26,9 @@ MAX_PIXELS = 16_777_216
 # depth_view is kept in half-float history buffers (§7): beyond the largest half it would be Inf.
 # Farther hits store this depth, so their reprojection depth test fails and they are re-shaded.
 DEPTH_MAX = 65504.0
+# What every kernel is built with: the frame-record layout, and the depth clamp shared by the host
+# casts and the depths pass "gather" derives.
+KERNEL_DEFINES = dict(FRAME_LAYOUT, DEPTH_MAX=f"{DEPTH_MAX}f")
 
 
 def check_size(width: int, height: int, file: object = None, field: str = "size") -> None:
@@ -54,7 +57,7 @@ class Renderer:
         check_size(width, height)
         self.scene, self.width, self.height = scene, width, height
         self.gpu = gpu or default_context()
-        self.defines = dict(FRAME_LAYOUT)
+        self.defines = dict(KERNEL_DEFINES)
         g = self.gpu
         verts, norms, tris, offsets = [], [], [], []
         vbase = tbase = 0
