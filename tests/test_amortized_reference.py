@@ -60,10 +60,15 @@ class Recording(AmortizedSupersampling):
     def _render(self, t: int):
         r = self.r
         casts, shades = [], []
-        cast, shade = r.cast, r.shade
+        cast, cast_jittered, shade = r.cast, r.cast_jittered, r.shade
 
         def rec_cast(tt, px):
             surf = cast(tt, px)
+            casts.append(surf)
+            return surf
+
+        def rec_cast_jittered(tt, *args, **kw):
+            surf = cast_jittered(tt, *args, **kw)
             casts.append(surf)
             return surf
 
@@ -72,12 +77,13 @@ class Recording(AmortizedSupersampling):
             shades.append(res)
             return res
 
-        r.cast, r.shade = rec_cast, rec_shade  # instance attributes: Renderer.sample uses them too
+        # Instance attributes: Renderer.sample and sample_jittered use them too.
+        r.cast, r.cast_jittered, r.shade = rec_cast, rec_cast_jittered, rec_shade
         try:
             out = super()._render(t)
         finally:
-            del r.cast, r.shade
-        # Calls in order: sample(x_q + g) = cast + shade, then cast(centers), cast(x_q) with
+            del r.cast, r.cast_jittered, r.shade
+        # Calls in order: sample_jittered(x_q + g) = cast + shade, then cast(centers), cast(x_q) with
         # points = cast, then [sample(extra)]. With points = derived the reference derives the
         # pixel and quadrant centers from the sample itself (ref.derive, float64), as "gather" does.
         p_s, n_s = casts[0].p_obj.get(), casts[0].n_obj.get()
@@ -90,8 +96,8 @@ class Recording(AmortizedSupersampling):
                              p_sample=p_s, n_sample=n_s)
         return out
 
-    def _adaptive_samples(self, t, centers):
-        extra, base = super()._adaptive_samples(t, centers)
+    def _adaptive_samples(self, t):
+        extra, base = super()._adaptive_samples(t)
         self.captured_extra = extra.get()
         return extra, base
 

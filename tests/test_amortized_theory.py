@@ -503,9 +503,11 @@ def test_residual_raises_alpha_after_light_starts(light_runs):
     assert same > 0.995, same
     np.testing.assert_allclose(mean_e[: t0 + 1], mean_0[: t0 + 1], rtol=0.01)
     # The first changed frame is T0 + 1; e_min (eq. 24) is the smallest of the K = 4 differences in
-    # the ring, so ε̂ can only see the change once all 4 are post-change: at T0 + 4, three frames
-    # after the first change. Measured: mean α 0.19 at T0, 0.28 at T0 + 4, 0.47 at T0 + 5.
-    assert mean_e[t0 + 4] > 1.25 * mean_e[t0], mean_e[t0 : t0 + 8]
+    # the ring, so ε̂ can only see the change once all 4 are post-change: α keeps falling (N grows)
+    # through T0 + 3 and rises from T0 + 4, three frames after the first change. Measured over
+    # seeds 0-5, as a ratio to T0: 0.93-0.97 at T0 + 3, 1.05-1.44 at T0 + 4, 2.01-2.19 at T0 + 5.
+    assert np.all(mean_e[t0 + 1 : t0 + 4] <= mean_e[t0]), mean_e[t0 : t0 + 8]
+    assert mean_e[t0 + 4] > 1.08 * mean_e[t0 + 3], mean_e[t0 : t0 + 8]
     assert mean_e[t0 + 5] > 1.8 * mean_e[t0], mean_e[t0 : t0 + 8]
     # Without α_τε, α only follows 1/(N+1) and N keeps growing on the static ball: it does not rise
     # (silhouette pixels that fail to reproject restart at α = 1 now and then, moving the mean by

@@ -1,6 +1,7 @@
 """The sampling pipeline every method shares: rays at any subpixel positions, surface, shade.
 
     screen positions (host) ──> Open3D RaycastingScene.cast_rays ──> gpu "surface" ──> gpu "shade"
+    (or gpu "rays": Gaussian-jittered rays drawn on the device, for amortized supersampling)
 
 Screen positions are continuous pixels with pixel p's center at p + 0.5 (Open3D's pinhole
 convention). Rays are built with NumPy as R^T K^-1 [x, y, 1] (unnormalized, so t_hit is the
@@ -10,6 +11,8 @@ view depth). The renderer counts rays cast and shader evaluations for the frame 
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,6 +80,9 @@ class Renderer:
         self.d_params = g.to_device(np.concatenate([o.params for o in scene.objects]).astype(np.float32))
         self.k_surface = g.kernel("surface.cl", "surface", self.defines)
         self.k_shade = g.kernel("shade.cl", "shade", self.defines)
+        self.k_rays = g.kernel("rays.cl", "rays", self.defines)
+        self._no_items = g.zeros((1,), np.int32)  # r_items of a frame-mode "rays" launch (never read)
+        self._ray_store: np.ndarray | None = None
         self._frames: dict[int, cla.Array] = {}
         self._centers: np.ndarray | None = None
         self._in_flight: list[tuple[cl.Event, object]] = []  # host memory queued kernels read (cast)
@@ -128,11 +134,53 @@ class Renderer:
 
     def cast(self, t: int, px: np.ndarray) -> Surface:
         """Ray cast at screen positions px (..., 2) at frame t, then the surface pass."""
+        t0 = time.perf_counter()
+        return self._cast_rays(t, self.rays(t, px).reshape(-1, 6), t0)
+
+    def cast_jittered(self, t: int, key: tuple[int, int], sigma: float, quad: int | None = None,
+                      items: cla.Array | None = None) -> Surface:
+        """Ray cast at pixel center + φ_k + g, g Gaussian (σ px) drawn on the device (pass "rays"),
+        then the surface pass. Either every pixel with quadrant `quad`, or the rays `items` lists."""
+        with self._device_rays(t, key, sigma, quad, items) as rays:
+            return self._cast_rays(t, rays, time.perf_counter())
+
+    def jittered_rays(self, t: int, key: tuple[int, int], sigma: float, quad: int | None = None,
+                      items: cla.Array | None = None) -> np.ndarray:
+        """A copy of the (n, 6) rays `cast_jittered` casts (for tests and tools)."""
+        with self._device_rays(t, key, sigma, quad, items) as rays:
+            return rays.copy()
+
+    @contextmanager
+    def _device_rays(self, t: int, key: tuple[int, int], sigma: float, quad: int | None,
+                     items: cla.Array | None) -> Iterator[np.ndarray]:
+        """Pass "rays" (shaders/rays.cl): Philox4x32-10 keyed by `key` (rng.philox_key), counter
+        (pixel·4 + k, t), Box–Muller, the ray. Yields the rays mapped into host memory."""
+        g = self.gpu
+        n = self.width * self.height if items is None else items.size
+        if n == 0:
+            yield np.zeros((0, 6), np.float32)
+            return
+        if self._ray_store is None or len(self._ray_store) < n:
+            # One host array reused frame to frame: a fresh 9 MB array costs its page faults again.
+            self._ray_store = np.empty((max(n, self.width * self.height), 6), np.float32)
+        # A USE_HOST_PTR buffer is the host array itself on a CPU device; mapping it (no copy) is
+        # what makes the kernel's writes visible to the host by the OpenCL rules.
+        buf = cl.Buffer(g.ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=self._ray_store[:n])
+        ev = g.run_1d("rays", self.k_rays, n, self.frame(t), items if items is not None else self._no_items,
+                      np.int32(-1 if quad is None else quad), np.int32(self.width), np.uint32(key[0]),
+                      np.uint32(key[1]), np.uint32(t & 0xFFFFFFFF), np.float32(sigma), buf, per_item=8)
+        rays, _ = cl.enqueue_map_buffer(g.queue, buf, cl.map_flags.READ, 0, (n, 6), np.float32, wait_for=[ev],
+                                        is_blocking=True)
+        try:
+            yield rays
+        finally:
+            rays.base.release(g.queue)
+
+    def _cast_rays(self, t: int, rays: np.ndarray, t0: float) -> Surface:
+        """Open3D cast of (n, 6) rays at frame t, then the surface pass; host time since t0 is "raycast"."""
         import open3d as o3d
 
-        t0 = time.perf_counter()
         rc = self.scene.raycasting_scene(t)
-        rays = self.rays(t, px).reshape(-1, 6)
         hit = rc.cast_rays(o3d.core.Tensor.from_numpy(rays))
         # t_hit is inf on a miss; "surface" never reads it there (it keys misses on the geometry id).
         hits = [np.ascontiguousarray(hit[name].numpy(), dtype)
@@ -168,6 +216,11 @@ class Renderer:
 
     def sample(self, t: int, px: np.ndarray) -> tuple[Surface, cla.Array]:
         surf = self.cast(t, px)
+        return surf, self.shade(t, surf)
+
+    def sample_jittered(self, t: int, key: tuple[int, int], sigma: float, quad: int | None = None,
+                        items: cla.Array | None = None) -> tuple[Surface, cla.Array]:
+        surf = self.cast_jittered(t, key, sigma, quad, items)
         return surf, self.shade(t, surf)
 
     def take_counts(self) -> tuple[int, int]:

@@ -2,6 +2,10 @@
 
 NumPy's Philox is a counter-based generator: the key is (seed, stream) and the counter starts at
 the frame index, so frame t's jitter never depends on which frames were drawn before it.
+
+Amortized supersampling's Gaussian jitter is drawn on the device instead (shaders/rays.cl):
+Philox4x32-10 keyed by `philox_key(seed, stream)`, counter (pixel·4 + k, t, 0, 0), so it is a
+pure function of (seed, stream, frame, pixel, subpixel) too.
 """
 
 from __future__ import annotations
@@ -16,6 +20,11 @@ def generator(seed: int, stream: str, t: int) -> np.random.Generator:
     # t goes in the second counter word: Philox advances the first, so frames are 2^64 blocks apart
     # (with t in the first word, frame t+1's stream would be frame t's shifted by one block).
     return np.random.Generator(np.random.Philox(key=key, counter=np.array([0, t, 0, 0], np.uint64)))
+
+
+def philox_key(seed: int, stream: str) -> tuple[int, int]:
+    """The two 32-bit key words of the device's Philox4x32-10 for (seed, stream)."""
+    return seed & 0xFFFFFFFF, (zlib.crc32(stream.encode()) ^ (seed >> 32)) & 0xFFFFFFFF
 
 
 def uniform(seed: int, stream: str, t: int, shape: tuple[int, ...]) -> np.ndarray:

@@ -554,9 +554,11 @@ def amortized_frame(inp: Inputs, state: State, prm: Params, width: int, height: 
         byte_unsure = near_half | g["b_uncertain"]
         others = np.delete(np.abs(ring.astype(np.int64)), prm.ring_slot, axis=1).min(axis=1)
         moved = np.where(g["b_uncertain"], np.abs(e_min(ring)) + others / 127.0, 0.0)
-        # One step either way only matters where e_0 is, or may become, the smallest.
+        # One step either way only matters where e_0 is, or may become, the smallest; then e_min
+        # may also change sign (|e_0| tied with an other byte of the opposite sign), so it moves by
+        # at most |e_min| + (M + 1 step).
         one_step = near_half & (np.abs(np.rint(e127)) <= others + 1)
-        moved = np.maximum(moved, np.where(one_step, 1.0 / 127.0, 0.0))
+        moved = np.maximum(moved, np.where(one_step, np.abs(e_min(ring)) + (others + 1) / 127.0, 0.0))
         eps_bound = box3(moved, width, height)
 
     eps_used = eps_hat if eps_for_alpha is None or not prm.dynamic else np.asarray(eps_for_alpha, np.float64)

@@ -3,7 +3,8 @@
 Per frame t (i = i(t) from the irregular sequence of §5.2, or round-robin):
 
 1. one ray per pixel, at the jittered sample position x_q + g_t (x_q = x_c + φ_i the quadrant
-   center, x_c the pixel center, g Gaussian, σ = 0.2575), shaded (step 1). Pass "gather" puts
+   center, x_c the pixel center, g Gaussian, σ = 0.2575, drawn on the device with the rays: pass
+   "rays", shaders/rays.cl), shaded (step 1). Pass "gather" puts
    x_c and x_q on the sample's tangent plane, as the paper offsets the rasterizer's interpolated
    reprojection coordinates (§5.1, eq. 14). `points = cast` casts two more rays per pixel at x_c
    and x_q instead (exact at silhouettes, 3 rays per pixel);
@@ -115,12 +116,11 @@ class AmortizedSupersampling(Method):
         r, g = self.r, self.r.gpu
         h, w = r.height, r.width
         i = update_index(t, self.params["order"])
-        centers = r.pixel_centers()
-        x_q = centers + PHI[i]
-        jitter = rng.gaussian(self.seed, "amortized", t, (h, w, 2), SIGMA_JITTER)
-        surf_s, sample = r.sample(t, x_q + jitter)  # step 1
+        # Step 1: the jitter g is drawn on the device with the rays (pass "rays", shaders/rays.cl).
+        surf_s, sample = r.sample_jittered(t, rng.philox_key(self.seed, "amortized"), SIGMA_JITTER, quad=i)
         if self.params["points"] == "cast":
-            surf_c, surf_q = r.cast(t, centers), r.cast(t, x_q)
+            centers = r.pixel_centers()
+            surf_c, surf_q = r.cast(t, centers), r.cast(t, centers + PHI[i])
         else:  # "gather" derives both from the sample's surface (DERIVED); r_p_quad is unused
             surf_c = surf_q = surf_s
 
@@ -141,7 +141,7 @@ class AmortizedSupersampling(Method):
               np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail, self.aux, self.ring, np.int32(t % K))
 
         # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
-        extra, extra_base = self._adaptive_samples(t, centers)
+        extra, extra_base = self._adaptive_samples(t)
 
         if self.dynamic:
             g.run("residual", g.kernel("amortized/residual.cl", "residual_min"), (w * h,), self.ring, self.e_min)
@@ -184,7 +184,7 @@ class AmortizedSupersampling(Method):
                 out[4 + 12 * o : 16 + 12 * o, k] = c.reshape(-1)
         return out.astype(np.float32)
 
-    def _adaptive_samples(self, t: int, centers: np.ndarray):
+    def _adaptive_samples(self, t: int):
         r, g = self.r, self.r.gpu
         n = r.width * r.height
         fail = self.fail.get()
@@ -199,7 +199,6 @@ class AmortizedSupersampling(Method):
         pix = failing[rows]
         counts = _POPCOUNT[fail[failing]]
         base[failing] = np.cumsum(counts) - counts
-        jitter = rng.gaussian(self.seed, "amortized-extra", t, (len(pix), 2), SIGMA_JITTER)
-        pos = centers.reshape(-1, 2)[pix] + PHI[kk] + jitter
-        _, extra = r.sample(t, pos.astype(np.float32))
+        items = g.to_device((pix * K + kk).astype(np.int32))  # ray at x_c + φ_k + g (pass "rays")
+        _, extra = r.sample_jittered(t, rng.philox_key(self.seed, "amortized-extra"), SIGMA_JITTER, items=items)
         return extra, g.to_device(base)

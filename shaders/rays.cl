@@ -1,0 +1,98 @@
+// Pass "rays": camera rays through Gaussian-jittered subpixel positions, the jitter drawn here
+// (SPEC §6.4 step 1, §5.3's adaptive samples). Reference: tests/reference/rays.py.
+//
+// reads  r_frame  (frame record of frame t: FR_CAM rows, FR_INTR, FR_EYE; see common/frame.cl)
+//        r_items  (int per ray: pixel·4 + k; read only in list mode, quad < 0)
+// writes rw_rays  (float, 6 per ray: origin = eye, direction R^T [(x-cx)/fx, (y-cy)/fy, 1],
+//                  unnormalized so that Open3D's t_hit is the view depth, as Renderer.rays)
+//
+// Ray j goes through x = pixel center + φ_k + g. Frame mode (quad = k >= 0): ray j is pixel j and
+// its item is 4j + k; list mode: item = r_items[j]. g = σ·Box–Muller(u1, u2), where u1 and u2 are
+// the top 24 bits of the first two words of Philox4x32-10(counter = (item, t, 0, 0), key): a
+// counter-based draw, so g depends on (seed, stream, t, pixel, k) only, never on draw order.
+//
+// Why on the device: NumPy's Philox standard_normal took 7.8 ms per 512×384 frame on the host
+// and the float32 ray build another 1.5 ms; this pass does both in about 1 ms. Eight rays per
+// work-item as uint8/float8: PoCL does not vectorize a one-ray work-item that calls log/sincos.
+
+#include "common/frame.cl"
+
+#define PHILOX_M0 0xD2511F53u
+#define PHILOX_M1 0xCD9E8D57u
+#define PHILOX_W0 0x9E3779B9u
+#define PHILOX_W1 0xBB67AE85u
+
+// One Philox4x32 round (Salmon et al. 2011): two 32×32→64 products, the halves swapped and xored.
+// The products as ulong8 (one vpmuludq each): mul_hi(uint8) made the pass 1.3× slower (3.1 ms).
+inline void philox_round(uint8* c0, uint8* c1, uint8* c2, uint8* c3, uint k0, uint k1) {
+    ulong8 p0 = convert_ulong8(*c0) * (ulong)PHILOX_M0, p1 = convert_ulong8(*c2) * (ulong)PHILOX_M1;
+    uint8 hi0 = convert_uint8(p0 >> 32), lo0 = convert_uint8(p0);
+    uint8 hi1 = convert_uint8(p1 >> 32), lo1 = convert_uint8(p1);
+    *c0 = hi1 ^ *c1 ^ (uint8)k0;
+    *c1 = lo1;
+    *c2 = hi0 ^ *c3 ^ (uint8)k1;
+    *c3 = lo0;
+}
+
+// The first two output words of Philox4x32-10 for counters (item, t, 0, 0).
+inline void philox4x32_10(uint8 item, uint t, uint k0, uint k1, uint8* w0, uint8* w1) {
+    uint8 c0 = item, c1 = (uint8)t, c2 = (uint8)0u, c3 = (uint8)0u;
+    for (int r = 0; r < 10; ++r) {
+        philox_round(&c0, &c1, &c2, &c3, k0, k1);
+        k0 += PHILOX_W0;
+        k1 += PHILOX_W1;
+    }
+    *w0 = c0;
+    *w1 = c1;
+}
+
+__kernel void rays(__global const float4* r_frame, __global const int* r_items, int quad, int width, uint key0,
+                   uint key1, uint t, float sigma, __global float* rw_rays, int n) {
+    int j0 = get_global_id(0) * 8;
+    if (j0 >= n) return;  // launches are padded to a fixed local size (see gpu/context.py run_1d)
+    int8 j = j0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    int8 last = (int8)(n - 1);
+    j = j < last ? j : last;  // a partial last group repeats ray n-1 (its stores are skipped)
+    int8 item;
+    if (quad >= 0) {
+        item = 4 * j + quad;
+    } else {
+        int it[8];
+        for (int l = 0; l < 8; ++l) it[l] = r_items[j0 + l < n ? j0 + l : n - 1];
+        item = vload8(0, it);
+    }
+    int8 pix = item >> 2, k = item & 3;
+
+    uint8 w0, w1;
+    philox4x32_10(as_uint8(item), t, key0, key1, &w0, &w1);
+    const float inv24 = 1.0f / 16777216.0f;
+    float8 u1 = convert_float8(w0 >> 8) * inv24 + inv24;  // (0, 1]: log(u1) is finite
+    float8 u2 = convert_float8(w1 >> 8) * inv24;          // [0, 1)
+    float8 radius = sigma * sqrt(-2.0f * log(u1));
+    float8 c;
+    float8 s = sincos(6.2831853071795865f * u2, &c);
+
+    // φ_k (SPEC §11): x −¼ for k = 0, 2, +¼ for k = 1, 3; y −¼ for k = 0, 1, +¼ for k = 2, 3.
+    float8 phx = convert_float8(k & 1) * 0.5f - 0.25f, phy = convert_float8(k >> 1) * 0.5f - 0.25f;
+    int8 py = pix / width, px = pix - py * width;
+    float8 x = convert_float8(px) + 0.5f + phx + radius * c;
+    float8 y = convert_float8(py) + 0.5f + phy + radius * s;
+
+    float4 intr = r_frame[FR_INTR];
+    float8 a = (x - intr.z) / intr.x, b = (y - intr.w) / intr.y;
+    float3 r0 = r_frame[FR_CAM + 0].xyz, r1 = r_frame[FR_CAM + 1].xyz, r2 = r_frame[FR_CAM + 2].xyz;
+    float dx[8], dy[8], dz[8];
+    vstore8(a * r0.x + b * r1.x + r2.x, 0, dx);
+    vstore8(a * r0.y + b * r1.y + r2.y, 0, dy);
+    vstore8(a * r0.z + b * r1.z + r2.z, 0, dz);
+    float3 eye = r_frame[FR_EYE].xyz;
+    for (int l = 0; l < 8 && j0 + l < n; ++l) {
+        __global float* o = rw_rays + 6 * (size_t)(j0 + l);
+        o[0] = eye.x;
+        o[1] = eye.y;
+        o[2] = eye.z;
+        o[3] = dx[l];
+        o[4] = dy[l];
+        o[5] = dz[l];
+    }
+}

@@ -1,0 +1,111 @@
+"""Pass "rays" (shaders/rays.cl): Philox4x32-10 against Random123's known answers, the kernel's rays
+against the NumPy reference, and the jitter it draws held to the Gaussian of SPEC §6.4 (σ = 0.2575)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import cast_host, renderer
+from reference import rays as ref
+from scipy import stats
+
+from workbench import rng
+from workbench.alpha_table import SIGMA_JITTER
+
+# Random123 kat_vectors, "philox4x32 10": (counter, key) -> output.
+KAT = [
+    ((0, 0, 0, 0), (0, 0), (0x6627E8D5, 0xE169C58D, 0xBC57AC4C, 0x9B00DBD8)),
+    ((0xFFFFFFFF,) * 4, (0xFFFFFFFF,) * 2, (0x408F276D, 0x41C83B0E, 0xA20BC7C6, 0x6D5451FD)),
+    ((0x243F6A88, 0x85A308D3, 0x13198A2E, 0x03707344), (0xA4093822, 0x299F31D0),
+     (0xD16CFE09, 0x94FDCCEB, 0x5001E420, 0x24126EA1)),
+]
+
+
+@pytest.mark.parametrize("ctr,key,want", KAT)
+def test_reference_philox_matches_known_answers(ctr, key, want):
+    got = ref.philox4x32_10(np.array(ctr, np.uint32)[:, None], key)[:, 0]
+    assert [int(x) for x in got] == list(want)
+
+
+def _jitter_of(r, t, rays):
+    """The screen offsets from each pixel's center that the rays (n, 6) pass through at frame t."""
+    w2c, eye = r.scene.view(t)
+    k = r.scene.intrinsics(r.width, r.height)
+    np.testing.assert_allclose(rays[:, :3], np.broadcast_to(eye, (len(rays), 3)), rtol=0, atol=1e-6)
+    d = rays[:, 3:].astype(np.float64) @ w2c[:3, :3].T  # = [a, b, 1]
+    x = d[:, 0] / d[:, 2] * k[0, 0] + k[0, 2]
+    y = d[:, 1] / d[:, 2] * k[1, 1] + k[1, 2]
+    return np.stack([x, y], -1)
+
+
+@pytest.mark.parametrize("size", [(37, 23), (64, 48)])  # 37×23: a partial last group of 8 rays
+def test_frame_rays_match_reference(gpu, brick_pan, size):
+    r = renderer(brick_pan, size, gpu)
+    w, h = size
+    key = rng.philox_key(11, "amortized")
+    w2c, eye = brick_pan.view(5)
+    kmat = brick_pan.intrinsics(w, h)
+    for quad in range(4):
+        got = r.jittered_rays(5, key, SIGMA_JITTER, quad=quad)
+        want = ref.rays(np.arange(w * h) * 4 + quad, w, 5, key, SIGMA_JITTER, w2c, eye, kmat)
+        assert got.shape == (w * h, 6) and got.dtype == np.float32
+        np.testing.assert_allclose(got, want, rtol=0, atol=2e-6)
+
+
+def test_listed_rays_match_reference(gpu, brick_pan):
+    w, h = 37, 23
+    r = renderer(brick_pan, (w, h), gpu)
+    key = rng.philox_key(3, "amortized-extra")
+    items = np.random.default_rng(0).integers(0, w * h * 4, 29).astype(np.int32)
+    got = r.jittered_rays(2, key, SIGMA_JITTER, items=gpu.to_device(items))
+    w2c, eye = brick_pan.view(2)
+    want = ref.rays(items, w, 2, key, SIGMA_JITTER, w2c, eye, brick_pan.intrinsics(w, h))
+    np.testing.assert_allclose(got, want, rtol=0, atol=2e-6)
+    # A ray's jitter is a function of (key, t, pixel, k) only: listing it alone gives the same ray.
+    one = r.jittered_rays(2, key, SIGMA_JITTER, items=gpu.to_device(items[7:8]))
+    np.testing.assert_array_equal(one[0], got[7])
+    assert r.jittered_rays(2, key, SIGMA_JITTER, items=gpu.to_device(np.zeros(0, np.int32))).shape == (0, 6)
+
+
+def test_cast_jittered_hits_where_its_rays_go(gpu, brick_pan):
+    """The surfaces cast_jittered returns are the host cast's at the reference's positions."""
+    w, h = 48, 32
+    r = renderer(brick_pan, (w, h), gpu)
+    key = rng.philox_key(0, "amortized")
+    surf = r.cast_jittered(4, key, SIGMA_JITTER, quad=3)
+    pos = ref.positions(np.arange(w * h) * 4 + 3, w, 4, key, SIGMA_JITTER).astype(np.float32)
+    p, n = cast_host(r, 4, pos)
+    np.testing.assert_allclose(surf.p_obj.get(), p, rtol=0, atol=1e-4)
+    np.testing.assert_allclose(surf.n_obj.get()[:, 3], n[:, 3], rtol=1e-5)
+
+
+def test_jitter_is_gaussian_and_independent(gpu, brick_pan):
+    """Mean 0, σ = 0.2575 per axis, normal by KS, and uncorrelated between axes, frames, quadrants and
+    streams (each |r| < 4/sqrt(n), n = 49 152 pixels)."""
+    w, h = 256, 192
+    r = renderer(brick_pan, (w, h), gpu)
+    n = w * h
+    key = rng.philox_key(0, "amortized")
+    phi = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]])
+    ys, xs = np.divmod(np.arange(n), w)
+    centers = np.stack([xs + 0.5, ys + 0.5], -1)
+
+    def g(t, quad, k=key):
+        return _jitter_of(r, t, r.jittered_rays(t, k, SIGMA_JITTER, quad=quad)) - centers - phi[quad]
+
+    a = g(6, 1)
+    se = SIGMA_JITTER / np.sqrt(n)
+    assert np.all(np.abs(a.mean(axis=0)) < 4 * se), a.mean(axis=0)
+    np.testing.assert_allclose(a.std(axis=0), SIGMA_JITTER, rtol=0.015)
+    for axis in range(2):
+        assert stats.kstest(a[:, axis] / SIGMA_JITTER, "norm").pvalue > 1e-3
+    lim = 4 / np.sqrt(n)
+    others = {"axes": a[:, ::-1], "frame": g(7, 1), "quadrant": g(6, 2),
+              "stream": g(6, 1, rng.philox_key(0, "amortized-extra")), "seed": g(6, 1, rng.philox_key(1, "amortized"))}
+    for what, b in others.items():
+        for axis in range(2):
+            c = np.corrcoef(a[:, axis], b[:, axis])[0, 1]
+            assert abs(c) < lim, (what, axis, c)
+    # Tails as a Gaussian's: |g_x| > 3σ for 0.27 % of samples (within 5 standard errors).
+    p3 = np.mean(np.abs(a[:, 0]) > 3 * SIGMA_JITTER)
+    assert abs(p3 - 0.0027) < 5 * np.sqrt(0.0027 / n), p3
