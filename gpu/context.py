@@ -161,6 +161,17 @@ class GpuContext:
     def to_device(self, host: np.ndarray) -> cla.Array:
         return cla.to_device(self.queue, np.ascontiguousarray(host))
 
+    def upload(self, host: np.ndarray) -> cla.Array:
+        """A device copy of `host` made without the queue: COPY_HOST_PTR copies at creation. On
+        PoCL a queued write (to_device, and even a non-blocking enqueue_copy) waits for the
+        kernels queued before it, and the host work after it then leaves the device idle: 35 ms
+        of waiting per amortized frame at 512×384, 0.6 ms of it device idle time."""
+        host = np.ascontiguousarray(host)
+        if not host.size:
+            return cla.empty(self.queue, host.shape, host.dtype)
+        buf = cl.Buffer(self.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=host)
+        return cla.Array(self.queue, host.shape, host.dtype, data=buf)
+
     def empty(self, shape: tuple[int, ...], dtype: object) -> cla.Array:
         return cla.empty(self.queue, shape, dtype)
 

@@ -127,8 +127,8 @@ class AmortizedSupersampling(Method):
         have = self.last_t is not None
         rec = [r.scene.frame_record(t, w, h), r.scene.frame_record(self.last_t if have else t, w, h)]
         rec += [r.scene.frame_record(tk if tk is not None else t, w, h) for tk in self.tau]
-        frames = g.to_device(np.concatenate(rec))
-        lanes = g.to_device(self._lanes([tk if tk is not None else t for tk in self.tau]))
+        frames = g.upload(np.concatenate(rec))
+        lanes = g.upload(self._lanes([tk if tk is not None else t for tk in self.tau]))
         has_buffer = sum(1 << k for k in range(K) if self.tau[k] is not None)
         defines = self._defines()
         n_prev, n_next = self.n_buf
@@ -192,13 +192,13 @@ class AmortizedSupersampling(Method):
         base = np.full(n, -1, np.int32)
         failing = np.flatnonzero(fail) if self.params["adaptive"] == "on" else ()
         if not len(failing):
-            return g.zeros((1, 4), np.float32), g.to_device(base)
+            return g.zeros((1, 4), np.float32), g.upload(base)
         # Only the failing pixels (a few percent) are expanded into (pixel, k) pairs.
         bits = ((fail[failing, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
         rows, kk = np.nonzero(bits)  # pixel order, then k ascending: the order "update" reads them in
         pix = failing[rows]
         counts = _POPCOUNT[fail[failing]]
         base[failing] = np.cumsum(counts) - counts
-        items = g.to_device((pix * K + kk).astype(np.int32))  # ray at x_c + φ_k + g (pass "rays")
+        items = g.upload((pix * K + kk).astype(np.int32))  # ray at x_c + φ_k + g (pass "rays")
         _, extra = r.sample_jittered(t, rng.philox_key(self.seed, "amortized-extra"), SIGMA_JITTER, items=items)
-        return extra, g.to_device(base)
+        return extra, g.upload(base)
