@@ -6,13 +6,14 @@
 // writes rw_rays  (float, 6 per ray: origin = eye, direction R^T [(x-cx)/fx, (y-cy)/fy, 1],
 //                  unnormalized so that Open3D's t_hit is the view depth, as Renderer.rays)
 //
-// Ray j goes through x = pixel center + φ_k + g. Frame mode (quad = k >= 0): ray j is pixel j and
-// its item is 4j + k; list mode: item = r_items[j]. g = σ·Box–Muller(u1, u2), where u1 and u2 are
-// the top 24 bits of the first two words of Philox4x32-10(counter = (item, t, 0, 0), key): a
-// counter-based draw, so g depends on (seed, stream, t, pixel, k) only, never on draw order.
+// Ray j goes through x = pixel center + φ_k + g. Frame mode (quad = k >= 0): ray j is pixel j;
+// list mode: ray j is pixel p = r_items[j] / 4 with k = r_items[j] % 4. g = σ·Box–Muller(u1, u2),
+// u1 and u2 the top 24 bits of words 2(p mod 2) and 2(p mod 2) + 1 of Philox4x32-10(counter =
+// (⌊p/2⌋·4 + k, t, 0, 0), key): a counter-based draw, so g depends on (seed, stream, t, p, k)
+// only, never on draw order, and a frame's pixel pairs share one Philox call.
 //
 // Why on the device: NumPy's Philox standard_normal took 7.8 ms per 512×384 frame on the host
-// and the float32 ray build another 1.5 ms; this pass does both in about 1 ms. Eight rays per
+// and the float32 ray build another 1.5 ms; this pass does both in about 1.5 ms. Eight rays per
 // work-item as uint8/float8: PoCL does not vectorize a one-ray work-item that calls log/sincos.
 
 #include "common/frame.cl"
@@ -23,51 +24,55 @@
 #define PHILOX_W1 0xBB67AE85u
 
 // One Philox4x32 round (Salmon et al. 2011): two 32×32→64 products, the halves swapped and xored.
-// The products as ulong8 (one vpmuludq each): mul_hi(uint8) made the pass 1.3× slower (3.1 ms).
-inline void philox_round(uint8* c0, uint8* c1, uint8* c2, uint8* c3, uint k0, uint k1) {
-    ulong8 p0 = convert_ulong8(*c0) * (ulong)PHILOX_M0, p1 = convert_ulong8(*c2) * (ulong)PHILOX_M1;
-    uint8 hi0 = convert_uint8(p0 >> 32), lo0 = convert_uint8(p0);
-    uint8 hi1 = convert_uint8(p1 >> 32), lo1 = convert_uint8(p1);
-    *c0 = hi1 ^ *c1 ^ (uint8)k0;
-    *c1 = lo1;
-    *c2 = hi0 ^ *c3 ^ (uint8)k1;
-    *c3 = lo0;
-}
-
-// The first two output words of Philox4x32-10 for counters (item, t, 0, 0).
-inline void philox4x32_10(uint8 item, uint t, uint k0, uint k1, uint8* w0, uint8* w1) {
-    uint8 c0 = item, c1 = (uint8)t, c2 = (uint8)0u, c3 = (uint8)0u;
-    for (int r = 0; r < 10; ++r) {
-        philox_round(&c0, &c1, &c2, &c3, k0, k1);
-        k0 += PHILOX_W0;
-        k1 += PHILOX_W1;
-    }
-    *w0 = c0;
-    *w1 = c1;
-}
+// The products as ulong lanes (one vpmuludq each): mul_hi(uint8) made the pass 1.3× slower.
+#define PHILOX4X32_10(N, c0, c1, c2, c3, key0, key1)                                                    \
+    do {                                                                                               \
+        uint k0_ = (key0), k1_ = (key1);                                                               \
+        for (int r_ = 0; r_ < 10; ++r_) {                                                              \
+            ulong##N p0_ = convert_ulong##N(c0) * (ulong)PHILOX_M0;                                    \
+            ulong##N p1_ = convert_ulong##N(c2) * (ulong)PHILOX_M1;                                    \
+            uint##N hi0_ = convert_uint##N(p0_ >> 32), lo0_ = convert_uint##N(p0_);                    \
+            uint##N hi1_ = convert_uint##N(p1_ >> 32), lo1_ = convert_uint##N(p1_);                    \
+            c0 = hi1_ ^ c1 ^ (uint##N)k0_;                                                             \
+            c1 = lo1_;                                                                                 \
+            c2 = hi0_ ^ c3 ^ (uint##N)k1_;                                                             \
+            c3 = lo0_;                                                                                 \
+            k0_ += PHILOX_W0;                                                                          \
+            k1_ += PHILOX_W1;                                                                          \
+        }                                                                                              \
+    } while (0)
 
 __kernel void rays(__global const float4* r_frame, __global const int* r_items, int quad, int width, uint key0,
                    uint key1, uint t, float sigma, __global float* rw_rays, int n) {
     int j0 = get_global_id(0) * 8;
     if (j0 >= n) return;  // launches are padded to a fixed local size (see gpu/context.py run_1d)
-    int8 j = j0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7);
-    int8 last = (int8)(n - 1);
-    j = j < last ? j : last;  // a partial last group repeats ray n-1 (its stores are skipped)
-    int8 item;
+    int8 pix, k;
+    uint8 w_u1, w_u2;  // the Philox words of u1 and u2
     if (quad >= 0) {
-        item = 4 * j + quad;
+        // Pixels j0..j0+7 (lanes past n are computed and not stored) are 4 pairs: one Philox
+        // call per pair, its words 0, 1 for the even pixel and 2, 3 for the odd one.
+        pix = j0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+        k = (int8)(quad);
+        uint4 c0 = convert_uint4(((j0 >> 1) + (int4)(0, 1, 2, 3)) * 4 + quad), c1 = (uint4)t;
+        uint4 c2 = (uint4)0u, c3 = (uint4)0u;
+        PHILOX4X32_10(4, c0, c1, c2, c3, key0, key1);
+        w_u1 = (uint8)(c0.s0, c2.s0, c0.s1, c2.s1, c0.s2, c2.s2, c0.s3, c2.s3);
+        w_u2 = (uint8)(c1.s0, c3.s0, c1.s1, c3.s1, c1.s2, c3.s2, c1.s3, c3.s3);
     } else {
         int it[8];
         for (int l = 0; l < 8; ++l) it[l] = r_items[j0 + l < n ? j0 + l : n - 1];
-        item = vload8(0, it);
+        int8 item = vload8(0, it);
+        pix = item >> 2;
+        k = item & 3;
+        uint8 c0 = as_uint8((pix >> 1) * 4 + k), c1 = (uint8)t, c2 = (uint8)0u, c3 = (uint8)0u;
+        PHILOX4X32_10(8, c0, c1, c2, c3, key0, key1);
+        int8 odd = (pix & 1) != 0;
+        w_u1 = odd ? c2 : c0;
+        w_u2 = odd ? c3 : c1;
     }
-    int8 pix = item >> 2, k = item & 3;
-
-    uint8 w0, w1;
-    philox4x32_10(as_uint8(item), t, key0, key1, &w0, &w1);
     const float inv24 = 1.0f / 16777216.0f;
-    float8 u1 = convert_float8(w0 >> 8) * inv24 + inv24;  // (0, 1]: log(u1) is finite
-    float8 u2 = convert_float8(w1 >> 8) * inv24;          // [0, 1)
+    float8 u1 = convert_float8(w_u1 >> 8) * inv24 + inv24;  // (0, 1]: log(u1) is finite
+    float8 u2 = convert_float8(w_u2 >> 8) * inv24;          // [0, 1)
     float8 radius = sigma * sqrt(-2.0f * log(u1));
     float8 c;
     float8 s = sincos(6.2831853071795865f * u2, &c);

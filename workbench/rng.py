@@ -4,8 +4,8 @@ NumPy's Philox is a counter-based generator: the key is (seed, stream) and the c
 the frame index, so frame t's jitter never depends on which frames were drawn before it.
 
 Amortized supersampling's Gaussian jitter is drawn on the device instead (shaders/rays.cl):
-Philox4x32-10 keyed by `philox_key(seed, stream)`, counter (pixel·4 + k, t, 0, 0), so it is a
-pure function of (seed, stream, frame, pixel, subpixel) too.
+Philox4x32-10 keyed by `philox_key(seed, stream)`, counter (⌊pixel/2⌋·4 + k, t, 0, 0), so it is
+a pure function of (seed, stream, frame, pixel, subpixel) too.
 """
 
 from __future__ import annotations

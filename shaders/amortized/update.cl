@@ -11,7 +11,8 @@
 // writes rw_buffers plane i(t) in place (half4: eq. 12 result, a = depth_view at frame t), and
 //        the planes of buffers never written before (has_buffer bit clear) from their adaptive
 //        samples, so that start-up costs one frame of extra evaluations, not four,
-//        rw_n_next (uchar N_t, eq. 8), rw_color (float4 f_t, eq. 20),
+//        rw_n_next (uchar N_t, eq. 8), rw_color (float rgb f_t, eq. 20, packed: the (H, W, 3)
+//        image the host reads without a copy),
 //        rw_alpha (float alpha_t = min(1, K max(...)), rw_evals (uchar: 1 + extra evaluations)
 // In-place writing of b_i(t) is safe: every read of the buffers happened in pass "gather".
 // Global size (ceil(width / 8), height): one work-item does 8 consecutive pixels of a row as
@@ -121,7 +122,7 @@ __kernel void update(__global const float4* r_sample,
                      __global const float* r_alpha_slice, int n_v,
                      __global const float* r_eps_hat, float tau_e,
                      int width, int height, int i_t, int has_buffer,
-                     __global half* rw_buffers, __global uchar* rw_n_next, __global float4* rw_color,
+                     __global half* rw_buffers, __global uchar* rw_n_next, __global float* rw_color,
                      __global float* rw_alpha, __global uchar* rw_evals) {
     int xb = get_global_id(0) * NL, y = get_global_id(1);
     if (xb >= width) return;
@@ -215,7 +216,9 @@ __kernel void update(__global const float4* r_sample,
     for (int j = 0; j < nvalid; ++j) {
         int p = row + xb + j;
         plane_i[p] = (uint2)(h0.s[j], h1.s[j]);
-        rw_color[p] = (float4)(cr.s[j], cg.s[j], cb.s[j], 1.0f);
+        rw_color[3 * p] = cr.s[j];
+        rw_color[3 * p + 1] = cg.s[j];
+        rw_color[3 * p + 2] = cb.s[j];
         rw_n_next[p] = (uchar)nn.s[j];
         rw_alpha[p] = al.s[j];
         rw_evals[p] = (uchar)ev.s[j];

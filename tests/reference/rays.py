@@ -22,12 +22,16 @@ def philox4x32_10(ctr: np.ndarray, key: tuple[int, int]) -> np.ndarray:
 
 
 def jitter(items: np.ndarray, t: int, key: tuple[int, int], sigma: float) -> np.ndarray:
-    """(n, 2) float64 Gaussian offsets of the rays `items` (pixel·4 + k) at frame t."""
+    """(n, 2) float64 Gaussian offsets of the rays `items` (pixel·4 + k) at frame t: pixel p draws
+    words 2(p mod 2), 2(p mod 2) + 1 of the counter (⌊p/2⌋·4 + k, t, 0, 0)."""
     items = np.asarray(items, np.uint64)
+    pix, k = items >> np.uint64(2), items & np.uint64(3)
     z = np.zeros_like(items)
-    w = philox4x32_10(np.stack([items, np.full_like(items, t & MASK), z, z]), key)
-    u1 = ((w[0] >> 8).astype(np.float64) + 1.0) / 2.0**24  # (0, 1]
-    u2 = (w[1] >> 8).astype(np.float64) / 2.0**24  # [0, 1)
+    w = philox4x32_10(np.stack([(pix >> np.uint64(1)) * np.uint64(4) + k, np.full_like(items, t & MASK), z, z]), key)
+    odd = (pix & np.uint64(1)).astype(bool)
+    w_u1, w_u2 = np.where(odd, w[2], w[0]), np.where(odd, w[3], w[1])
+    u1 = ((w_u1 >> 8).astype(np.float64) + 1.0) / 2.0**24  # (0, 1]
+    u2 = (w_u2 >> 8).astype(np.float64) / 2.0**24  # [0, 1)
     r = sigma * np.sqrt(-2.0 * np.log(u1))
     return np.stack([r * np.cos(2 * np.pi * u2), r * np.sin(2 * np.pi * u2)], -1)
 

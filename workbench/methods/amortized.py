@@ -79,7 +79,7 @@ class AmortizedSupersampling(Method):
         self.f_tilde = g.empty((n, 4), np.float32)
         self.aux = g.empty((n, 4), np.float32)
         self.fail = g.empty((n,), np.uint8)
-        self.color = g.empty((n, 4), np.float32)
+        self.color = g.empty((n, 3), np.float32)  # packed rgb: FrameOutput.color as read
         self.alpha = g.empty((n,), np.float32)
         self.evals = g.empty((n,), np.uint8)
         self.e_min = g.empty((n,) if self.dynamic else (1,), np.int8)  # residual scratch (eq. 24)

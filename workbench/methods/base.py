@@ -102,6 +102,8 @@ class Method(ABC):
         merged.update(params)
         self.params = self.check_params(merged)
 
-    def _rgb(self, color4: Any) -> np.ndarray:
-        c = color4.get() if hasattr(color4, "get") else color4
-        return np.ascontiguousarray(c.reshape(self.r.height, self.r.width, 4)[..., :3])
+    def _rgb(self, color: Any) -> np.ndarray:
+        """(H, W, 3) from a device or host colour of 4 channels (rgb + any) or 3 (packed rgb)."""
+        c = color.get() if hasattr(color, "get") else color
+        c = c.reshape(self.r.height, self.r.width, -1)
+        return c if c.shape[-1] == 3 else np.ascontiguousarray(c[..., :3])
