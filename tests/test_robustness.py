@@ -254,7 +254,7 @@ def test_guard_reads_written_buffers_from_the_signature():
     src = (SHADER_DIR / "amortized" / "update.cl").read_text()
     sig = guard.parse_signature(src, "update")
     written = {a.name: (a.base, a.lanes) for a in sig if a.written}
-    assert written == {"rw_buffers": ("half", 1), "rw_n_next": ("uchar", 1), "rw_color": ("float", 4),
+    assert written == {"rw_buffers": ("half", 1), "rw_n_next": ("uchar", 1), "rw_color": ("float", 1),
                        "rw_alpha": ("float", 1), "rw_evals": ("uchar", 1)}
     assert {a.name for a in sig if not a.written} >= {"r_sample", "r_alpha_slice", "width", "tau_e"}
 
