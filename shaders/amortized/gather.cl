@@ -80,6 +80,7 @@ typedef struct { float4 x, y, z; } Lanes3;
 typedef union { float8 v; float s[NL]; } F8;
 typedef union { int8 v; int s[NL]; } I8;
 typedef union { ulong8 v; ulong s[NL]; } UL8;
+typedef union { float4 v; float s[4]; } F4;
 
 inline Lanes3 lanes_affine(__global const float4* C, float3 p) {
     Lanes3 r;
@@ -114,6 +115,13 @@ FM_INLINE float8 halves_to_float8(uint8 u) {
     uint8 fb = as_uint8(as_float8(em) * 0x1p112f);
     fb = (u & 0x7c00u) == 0x7c00u ? (em | 0x7f800000u) : fb;
     return as_float8(fb | ((u & 0x8000u) << 16));
+}
+
+FM_INLINE float4 halves_to_float4(uint4 u) {  // halves_to_float8 for 4 halves
+    uint4 em = (u & 0x7fffu) << 13;
+    uint4 fb = as_uint4(as_float4(em) * 0x1p112f);
+    fb = (u & 0x7c00u) == 0x7c00u ? (em | 0x7f800000u) : fb;
+    return as_float4(fb | ((u & 0x8000u) << 16));
 }
 
 #define SCATTER4(arr, j, v) do { (arr)[0].s[(j)] = (v).s0; (arr)[1].s[(j)] = (v).s1; \
@@ -181,6 +189,36 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
 #pragma unroll
         for (int c = 0; c < 4; ++c) v[c] = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
         md = v[3];
+        return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc);
+    }
+    // Neighbouring texels: when the 8 pixels' 2×2 blocks are side by side on two rows (a pan:
+    // every lane reprojects by the same offset), texel b of lane j is texel a of lane j + 1. The
+    // 8 + 1 texels of each row are then read once (18 loads, not 32) and converted once: b and d
+    // are a and c shifted by a lane, the ninth texel appended (8 conversions, not 16).
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    int b0 = i00.s[0], b1 = i10.s[0];
+    int8 side = (i00.v == b0 + lane) & (i01.v == b0 + 1 + lane) & (i10.v == b1 + lane) & (i11.v == b1 + 1 + lane);
+    if (mask_bits8(side) == 0xFFu) {
+#pragma unroll
+        for (int j = 0; j < NL; ++j) { ta.s[j] = ub[b0 + j]; tc.s[j] = ub[b1 + j]; }
+        F4 e0, e1;
+        e0.v = halves_to_float4(convert_uint4((ulong4)(ub[b0 + NL]) >> (ulong4)(0, 16, 32, 48) & 0xffffUL));
+        e1.v = halves_to_float4(convert_uint4((ulong4)(ub[b1 + NL]) >> (ulong4)(0, 16, 32, 48) & 0xffffUL));
+#pragma unroll
+        for (int c = 0; c < 4; ++c) {
+            float8 a = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
+            float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
+            float8 b = (float8)(a.s1, a.s2, a.s3, a.s4, a.s5, a.s6, a.s7, e0.s[c]);
+            float8 d = (float8)(cc.s1, cc.s2, cc.s3, cc.s4, cc.s5, cc.s6, cc.s7, e1.s[c]);
+            float8 top = a + (b - a) * bfx, bottom = cc + (d - cc) * bfx;
+            v[c] = top + (bottom - top) * bfy;
+            if (c == 3) {
+                md = a;
+                md = bfx > 0.0f ? min8(md, b) : md;
+                md = bfy > 0.0f ? min8(md, cc) : md;
+                md = (bfx > 0.0f && bfy > 0.0f) ? min8(md, d) : md;
+            }
+        }
         return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc);
     }
 #pragma unroll
