@@ -184,8 +184,14 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     // this path almost always; step 3 (2 r_k) almost never.
     uint exact = mask_bits8((bfx == 0.0f) & (bfy == 0.0f));
     if ((exact & live) == live) {
+        int a0 = i00.s[0];
+        if (mask_bits8(i00.v == a0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7)) == 0xFFu) {
 #pragma unroll
-        for (int j = 0; j < NL; ++j) ta.s[j] = ub[i00.s[j]];
+            for (int j = 0; j < NL; ++j) ta.s[j] = ub[a0 + j];
+        } else {
+#pragma unroll
+            for (int j = 0; j < NL; ++j) ta.s[j] = ub[i00.s[j]];
+        }
 #pragma unroll
         for (int c = 0; c < 4; ++c) v[c] = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
         md = v[3];
