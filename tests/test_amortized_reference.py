@@ -300,6 +300,31 @@ def test_gather_intermediates(frames):
                                    err_msg=f"frame {f['t']}: f~")
 
 
+@pytest.mark.parametrize("density", [0.0, 0.03, 0.5, 1.0])
+def test_adaptive_list_matches_reference(gpu, density):
+    """Pass "adaptive" lists a fail mask's extra samples as ref.adaptive_list does: the same base per
+    pixel (-1 without), the same pixel·4 + k in pixel order, then k ascending (what "update" reads)."""
+    w, h = 37, 23
+    rs = np.random.default_rng(int(density * 100))
+    fail = np.where(rs.random(w * h) < density, rs.integers(1, 16, w * h), 0).astype(np.uint8)
+    if density == 1.0:
+        fail[:] = 0xF
+    d_fail = gpu.to_device(fail)
+    counts = gpu.empty((h,), np.int32)
+    gpu.run_1d("adaptive", gpu.kernel("amortized/adaptive.cl", "adaptive_count"), h, d_fail, np.int32(w), counts)
+    c = counts.get()
+    starts = (np.cumsum(c) - c).astype(np.int32)
+    base, items = gpu.empty((w * h,), np.int32), gpu.zeros((K * w * h + 1,), np.int32)
+    gpu.run_1d("adaptive", gpu.kernel("amortized/adaptive.cl", "adaptive_compact"), h, d_fail, gpu.to_device(starts),
+               np.int32(w), base, items)
+    want_base, want_items = ref.adaptive_list(fail)
+    assert c.sum() == len(want_items)
+    np.testing.assert_array_equal(base.get(), want_base)
+    got = items.get()
+    np.testing.assert_array_equal(got[: len(want_items)], want_items)
+    assert not got[len(want_items):].any(), "nothing written past the list"
+
+
 def test_derived_points_equal_cast_ones_on_planes(gpu):
     """On the flat brick wall, the pixel and quadrant centers derived from the sample's tangent plane (§5.1's
     offset reprojection coordinates; ref.derive, which the frame tests hold "gather" to) are the ray casts' there:

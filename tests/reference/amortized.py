@@ -146,6 +146,18 @@ class Result:
                 "buffer": alpha, "N": n_prev | p["eps"] | p["n_round"], "ring": p["ring"]}[what]
 
 
+def adaptive_list(fail: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pass "adaptive" (shaders/amortized/adaptive.cl): (extra_base (n,) int, items (m,) int) for a
+    fail mask: pixel p's extra samples start at extra_base[p] (-1 if it has none), one per set bit
+    k in pixel order, then k ascending, each listed as p·4 + k."""
+    fail = np.asarray(fail, np.uint8)
+    bits = ((fail[:, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
+    pix, kk = np.nonzero(bits)
+    counts = bits.sum(axis=1)
+    base = np.where(counts > 0, np.cumsum(counts) - counts, -1)
+    return base, pix * K + kk
+
+
 def unpack_extra(packed: np.ndarray, fail: np.ndarray) -> np.ndarray:
     """(n, K, 4) from the method's packed adaptive samples: pixel order, then k ascending over
     the set bits of the fail mask it drew them for (workbench/methods/amortized.py)."""

@@ -13,7 +13,8 @@ Per frame t (i = i(t) from the irregular sequence of §5.2, or round-robin):
    Jacobian footprint r_k (eq. 13, 15, 17) as one bilinear fetch per buffer (eq. 18, 19), depth and
    frustum tests, the failure mask, the fractional velocity and N_{t-1}[π_{t-1}(p)];
 3. adaptive evaluation (§5.3): one more shader evaluation at x_c + φ_k + g for every buffer k that
-   failed in step 3 (1 to 5 evaluations per pixel: the eval map);
+   failed in step 3 (1 to 5 evaluations per pixel: the eval map), listed by pass "adaptive"
+   (shaders/amortized/adaptive.cl);
 4. pass "residual" (§6, only when the scene's shading changes over time): e_min and its 7×7 box;
 5. pass "update": α = min(1, K·max(1/(N+1), α_τb(v), α_τε)) (eq. 21, 26, 27), the blend into
    b_i (eq. 12), the output (eq. 20) and N (eq. 8).
@@ -43,8 +44,6 @@ from workbench.methods.base import Method, Param
 
 K = 4
 PHI = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]], np.float32)  # SPEC §11
-
-_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], np.int32)
 
 
 class AmortizedSupersampling(Method):
@@ -83,6 +82,11 @@ class AmortizedSupersampling(Method):
         self.alpha = g.empty((n,), np.float32)
         self.evals = g.empty((n,), np.uint8)
         self.e_min = g.empty((n,) if self.dynamic else (1,), np.int8)  # residual scratch (eq. 24)
+        self.row_count = g.empty((self.r.height,), np.int32)  # adaptive scratch: extra samples per row,
+        self.extra_base = g.empty((n,), np.int32)  # each pixel's first, -1 if none,
+        self.items = g.empty((K * n,), np.int32)  # and each one's pixel·4 + k
+        self.no_extra = g.empty((n,), np.int32)
+        self.no_extra.fill(-1)  # adaptive = off
         self.tau: list[int | None] = [None] * K  # frame each buffer was last written
         self.last_t: int | None = None
         self._slice_key = None
@@ -164,7 +168,7 @@ class AmortizedSupersampling(Method):
             "eval": evals,
             "N": n_next.get().reshape(h, w).astype(np.float32),
             "alpha": self.alpha.get().reshape(h, w),
-            "fail": self._fail_host.reshape(h, w),
+            "fail": self.fail.get().reshape(h, w),
         }
         if self.dynamic:
             maps["residual"] = self.eps_hat.get().reshape(h, w)
@@ -185,20 +189,21 @@ class AmortizedSupersampling(Method):
         return out.astype(np.float32)
 
     def _adaptive_samples(self, t: int):
+        """§5.3's extra samples: pass "adaptive" lists them (one ray per failed buffer of each
+        pixel), the host reads only the row counts, and pass "rays" casts them."""
         r, g = self.r, self.r.gpu
-        n = r.width * r.height
-        fail = self.fail.get()
-        self._fail_host = fail
-        base = np.full(n, -1, np.int32)
-        failing = np.flatnonzero(fail) if self.params["adaptive"] == "on" else ()
-        if not len(failing):
-            return g.zeros((1, 4), np.float32), g.upload(base)
-        # Only the failing pixels (a few percent) are expanded into (pixel, k) pairs.
-        bits = ((fail[failing, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
-        rows, kk = np.nonzero(bits)  # pixel order, then k ascending: the order "update" reads them in
-        pix = failing[rows]
-        counts = _POPCOUNT[fail[failing]]
-        base[failing] = np.cumsum(counts) - counts
-        items = g.upload((pix * K + kk).astype(np.int32))  # ray at x_c + φ_k + g (pass "rays")
-        _, extra = r.sample_jittered(t, rng.philox_key(self.seed, "amortized-extra"), SIGMA_JITTER, items=items)
-        return extra, g.upload(base)
+        w, h = r.width, r.height
+        if self.params["adaptive"] != "on":
+            return g.zeros((1, 4), np.float32), self.no_extra
+        g.run_1d("adaptive", g.kernel("amortized/adaptive.cl", "adaptive_count"), h, self.fail, np.int32(w),
+                 self.row_count)
+        counts = self.row_count.get()
+        starts = np.cumsum(counts) - counts
+        total = int(counts.sum())
+        g.run_1d("adaptive", g.kernel("amortized/adaptive.cl", "adaptive_compact"), h, self.fail,
+                 g.upload(starts.astype(np.int32)), np.int32(w), self.extra_base, self.items)
+        if total == 0:
+            return g.zeros((1, 4), np.float32), self.extra_base
+        _, extra = r.sample_jittered(t, rng.philox_key(self.seed, "amortized-extra"), SIGMA_JITTER,
+                                     items=self.items[:total])
+        return extra, self.extra_base
