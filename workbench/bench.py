@@ -59,7 +59,7 @@ STRATIFIED = ("ss2", "ss3", "ss4")
 # `workbench bench` with no session: the paper's three brick motions (§7, Fig. 11).
 DEFAULT_SESSIONS = [Path(__file__).resolve().parent.parent / "sessions" / f"brick_{m}.toml"
                     for m in ("pan", "rotate", "zoom")]
-PASS_ORDER = ("rays", "raycast", "surface", "shade", "gather", "residual", "update", "resolve")
+PASS_ORDER = ("rays", "raycast", "surface", "shade", "gather", "adaptive", "residual", "update", "resolve")
 
 
 # {{{ settings
