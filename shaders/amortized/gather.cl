@@ -100,8 +100,10 @@ inline Lanes3 lanes_linear(__global const float4* C, float3 v) {
 
 inline float4 inv_depth4(float4 z) { return (z > 1e-20f || z < -1e-20f) ? 1.0f / z : (float4)(0.0f); }
 FM_INLINE float8 inv_depth8(float8 z) { return (z > 1e-20f || z < -1e-20f) ? 1.0f / z : (float8)(0.0f); }
-// eq. 13 along one axis with the reciprocal radius (one division per reconstruction, not four).
-FM_INLINE float8 tent8(float8 d, float8 inv_r) { return clamp8(1.0f - abs8(d) * inv_r, 0.0f, 1.0f); }
+// eq. 13 along one axis with the reciprocal radius (one division per reconstruction, not four),
+// for d >= 0 (the callers' d are f and 1 - f, f in [0, 1]): |d| = d, and 1 - d/r <= 1 needs no
+// upper clamp; the same bits as clamp(1 - |d|/r, 0, 1) in two fewer operations.
+FM_INLINE float8 tent8(float8 d, float8 inv_r) { return max8(1.0f - d * inv_r, (float8)(0.0f)); }
 
 inline float4 footprint_radius4(float4 j00, float4 j01, float4 j10, float4 j11) {
     return clamp4(0.5f * max4(abs4(j00) + abs4(j01), abs4(j10) + abs4(j11)), 1e-3f, 64.0f);
@@ -161,7 +163,8 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     float8 pos_x = qx + (wxs > 0.0f ? wx1 / wxs : (float8)(0.0f));
     float8 pos_y = qy + (wys > 0.0f ? wy1 / wys : (float8)(0.0f));
     // bilinear_half4_min_depth's addressing, for the 8 pixels at once
-    float8 bqx = floor8(pos_x), bqy = floor8(pos_y);
+    // floor(pos) is q or q + 1: pos = q + o rounded with o in [0, 1], and q + 1 is exact.
+    float8 bqx = pos_x >= qx + 1.0f ? qx + 1.0f : qx, bqy = pos_y >= qy + 1.0f ? qy + 1.0f : qy;
     float8 bfx = pos_x - bqx, bfy = pos_y - bqy;
     int8 ix = convert_int8(bqx), iy = convert_int8(bqy);
     int8 x0 = iclamp8(ix, 0, width - 1), x1 = iclamp8(ix + 1, 0, width - 1);
