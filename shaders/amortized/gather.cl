@@ -131,6 +131,19 @@ FM_INLINE float4 halves_to_float4(uint4 u) {  // halves_to_float8 for 4 halves
 
 // phi_k (SPEC §11): phi_x = -1/4 for k even, +1/4 for k odd; phi_y = -1/4 for k < 2, +1/4 for k >= 2.
 
+// The bilinear blend of texels a (x0, y0), b (x1, y0), c (x0, y1), d (x1, y1), and the smallest
+// depth among the texels of nonzero weight (bilinear_half4_min_depth's, fetch.cl).
+FM_INLINE float8 bilinear8(float8 a, float8 b, float8 c, float8 d, float8 fx, float8 fy) {
+    float8 top = a + (b - a) * fx, bottom = c + (d - c) * fx;
+    return top + (bottom - top) * fy;
+}
+FM_INLINE float8 min_depth8(float8 a, float8 b, float8 c, float8 d, float8 fx, float8 fy) {
+    float8 md = a;
+    md = fx > 0.0f ? min8(md, b) : md;
+    md = fy > 0.0f ? min8(md, c) : md;
+    return (fx > 0.0f && fy > 0.0f) ? min8(md, d) : md;
+}
+
 // Reprojection of 8 points (camera-space X, Y, Z of frame tau_k) into buffer k: eq. 14 in texel
 // space, u = pi_{tau_k}(x) - phi_k - 1/2, the tent weights of radius R on the 2×2 nearest texels
 // (eq. 17), and the one bilinear fetch that equals their 16-tap sum (eq. 18, 19 with SPEC §11):
@@ -219,14 +232,8 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
             float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
             float8 b = (float8)(a.s1, a.s2, a.s3, a.s4, a.s5, a.s6, a.s7, e0.s[c]);
             float8 d = (float8)(cc.s1, cc.s2, cc.s3, cc.s4, cc.s5, cc.s6, cc.s7, e1.s[c]);
-            float8 top = a + (b - a) * bfx, bottom = cc + (d - cc) * bfx;
-            v[c] = top + (bottom - top) * bfy;
-            if (c == 3) {
-                md = a;
-                md = bfx > 0.0f ? min8(md, b) : md;
-                md = bfy > 0.0f ? min8(md, cc) : md;
-                md = (bfx > 0.0f && bfy > 0.0f) ? min8(md, d) : md;
-            }
+            v[c] = bilinear8(a, b, cc, d, bfx, bfy);
+            if (c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
         }
         return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc);
     }
@@ -240,14 +247,8 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
         float8 b = halves_to_float8(convert_uint8((tb.v >> (ulong)(16 * c)) & 0xffffUL));
         float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
         float8 d = halves_to_float8(convert_uint8((td.v >> (ulong)(16 * c)) & 0xffffUL));
-        float8 top = a + (b - a) * bfx, bottom = cc + (d - cc) * bfx;
-        v[c] = top + (bottom - top) * bfy;
-        if (c == 3) {
-            md = a;
-            md = bfx > 0.0f ? min8(md, b) : md;
-            md = bfy > 0.0f ? min8(md, cc) : md;
-            md = (bfx > 0.0f && bfy > 0.0f) ? min8(md, d) : md;
-        }
+        v[c] = bilinear8(a, b, cc, d, bfx, bfy);
+        if (c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
     }
     return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc);
 }
