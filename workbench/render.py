@@ -154,7 +154,7 @@ class Renderer:
     def _device_rays(self, t: int, key: tuple[int, int], sigma: float, quad: int | None,
                      items: cla.Array | None) -> Iterator[np.ndarray]:
         """Pass "rays" (shaders/rays.cl): Philox4x32-10 keyed by `key` (rng.philox_key), counter
-        (pixel·4 + k, t), Box–Muller, the ray. Yields the rays mapped into host memory."""
+        (⌊pixel/2⌋·4 + k, t), Box–Muller, the ray. Yields the rays mapped into host memory."""
         g = self.gpu
         n = self.width * self.height if items is None else items.size
         if n == 0:
