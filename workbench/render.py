@@ -95,7 +95,7 @@ class Renderer:
         """The frame record of frame t on the device (kept for the last few frames)."""
         d = self._frames.get(t)
         if d is None:
-            d = self.gpu.to_device(self.scene.frame_record(t, self.width, self.height))
+            d = self.gpu.upload(self.scene.frame_record(t, self.width, self.height))  # no wait on the queue
             self._frames[t] = d
             for old in [k for k in self._frames if k < t - 40 or k > t + 40]:
                 del self._frames[old]
