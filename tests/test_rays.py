@@ -10,7 +10,7 @@ from reference import rays as ref
 from scipy import stats
 
 from workbench import rng
-from workbench.alpha_table import SIGMA_JITTER
+from workbench.alpha_table import PHI, SIGMA_JITTER
 
 # Random123 kat_vectors, "philox4x32 10": (counter, key) -> output.
 KAT = [
@@ -86,7 +86,7 @@ def test_jitter_is_gaussian_and_independent(gpu, brick_pan):
     r = renderer(brick_pan, (w, h), gpu)
     n = w * h
     key = rng.philox_key(0, "amortized")
-    phi = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]])
+    phi = np.asarray(PHI, np.float64)  # SPEC §11's quadrant offsets
     ys, xs = np.divmod(np.arange(n), w)
     centers = np.stack([xs + 0.5, ys + 0.5], -1)
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from workbench.alpha_table import PHI
+
 M0, M1 = 0xD2511F53, 0xCD9E8D57  # Philox4x32 multipliers (Salmon et al. 2011)
 W0, W1 = 0x9E3779B9, 0xBB67AE85  # Weyl key increments
 MASK = 0xFFFFFFFF
@@ -40,7 +42,7 @@ def positions(items: np.ndarray, width: int, t: int, key: tuple[int, int], sigma
     """(n, 2) screen positions: pixel center + φ_k + g."""
     items = np.asarray(items, np.int64)
     pix, k = items >> 2, items & 3
-    phi = np.stack([np.where(k & 1, 0.25, -0.25), np.where(k & 2, 0.25, -0.25)], -1)
+    phi = np.asarray(PHI, np.float64)[k]  # SPEC §11
     center = np.stack([pix % width + 0.5, pix // width + 0.5], -1)
     return center + phi + jitter(items, t, key, sigma)
 

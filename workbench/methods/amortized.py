@@ -39,11 +39,10 @@ from __future__ import annotations
 import numpy as np
 
 from workbench import rng
-from workbench.alpha_table import SIGMA_JITTER, load as load_alpha_table, update_index
+from workbench.alpha_table import PHI, SIGMA_JITTER, load as load_alpha_table, update_index
 from workbench.methods.base import Method, Param
 
 K = 4
-PHI = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]], np.float32)  # SPEC §11
 
 
 class AmortizedSupersampling(Method):
@@ -124,7 +123,7 @@ class AmortizedSupersampling(Method):
         surf_s, sample = r.sample_jittered(t, rng.philox_key(self.seed, "amortized"), SIGMA_JITTER, quad=i)
         if self.params["points"] == "cast":
             centers = r.pixel_centers()
-            surf_c, surf_q = r.cast(t, centers), r.cast(t, centers + PHI[i])
+            surf_c, surf_q = r.cast(t, centers), r.cast(t, centers + PHI[i].astype(np.float32))
         else:  # "gather" derives both from the sample's surface (DERIVED); r_p_quad is unused
             surf_c = surf_q = surf_s
 
