@@ -4,6 +4,9 @@
 //        r_material (int per object: MaterialInfo.id), r_params (8 floats per object)
 // writes rw_color (float4: rgb, w = depth_view; background colour and depth 0 on a miss)
 // Static layer: material_static_x8() (albedo, bump); dynamic layer: lighting_x8() at frame t.
+// STATIC_OUT (amortized supersampling's shading = relight / static, §6 intro): also writes
+// rw_static, two float4 per sample: [2i] albedo rgb, depth_view; [2i + 1] the bumped
+// object-space normal (unit, not flipped to the camera's side), ks. Zero on a miss.
 //
 // Eight samples per work-item through the explicit 8-lane forms of shaders/materials.cl: on
 // PoCL a one-sample material never vectorizes across work-items, the 8-lane form runs 4-6×
@@ -17,7 +20,11 @@
 
 __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_obj,
                     __global const float4* r_frame, __global const int* r_material,
-                    __global const float* r_params, __global float4* rw_color, int n) {
+                    __global const float* r_params, __global float4* rw_color,
+#ifdef STATIC_OUT
+                    __global float4* rw_static,
+#endif
+                    int n) {
     int base = get_global_id(0) * LANES;
     if (base >= n) return;  // launches are padded to a fixed local size (see gpu/context.py run_1d)
     float px[LANES], py[LANES], pz[LANES], nx[LANES], ny[LANES], nz[LANES];
@@ -39,6 +46,10 @@ __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_o
                        vload8(0, ny), vload8(0, nz), r_params, vload8(0, off), &m);
     float bx[LANES], by[LANES], bz[LANES];
     vstore8(m.nx, 0, bx); vstore8(m.ny, 0, by); vstore8(m.nz, 0, bz);
+#ifdef STATIC_OUT
+    float ar[LANES], ag[LANES], ab[LANES], ks[LANES];
+    vstore8(m.ar, 0, ar); vstore8(m.ag, 0, ag); vstore8(m.ab, 0, ab); vstore8(m.ks, 0, ks);
+#endif
     float wx[LANES], wy[LANES], wz[LANES], nwx[LANES], nwy[LANES], nwz[LANES];
     float3 eye = r_frame[FR_EYE].xyz;
     for (int k = 0; k < LANES; ++k) {
@@ -62,5 +73,9 @@ __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_o
         if (i >= n) break;
         float depth = r_n_obj[i].w;
         rw_color[i] = obj[k] < 0 ? (float4)(bg, 0.0f) : (float4)(r[k], g[k], b[k], depth);
+#ifdef STATIC_OUT
+        rw_static[2 * i] = obj[k] < 0 ? (float4)(0.0f) : (float4)(ar[k], ag[k], ab[k], depth);
+        rw_static[2 * i + 1] = obj[k] < 0 ? (float4)(0.0f) : (float4)(bx[k], by[k], bz[k], ks[k]);
+#endif
     }
 }

@@ -59,7 +59,7 @@ class Recording(AmortizedSupersampling):
 
     def _render(self, t: int):
         r = self.r
-        casts, shades = [], []
+        casts, shades, statics = [], [], []
         cast, cast_jittered, shade = r.cast, r.cast_jittered, r.shade
 
         def rec_cast(tt, px):
@@ -72,9 +72,11 @@ class Recording(AmortizedSupersampling):
             casts.append(surf)
             return surf
 
-        def rec_shade(tt, surf, out=None):
-            res = shade(tt, surf, out)
+        def rec_shade(tt, surf, out=None, static=None):
+            res = shade(tt, surf, out, static)
             shades.append(res)
+            if static is not None:
+                statics.append(static.get())
             return res
 
         # Instance attributes: Renderer.sample and sample_jittered use them too.
@@ -93,13 +95,14 @@ class Recording(AmortizedSupersampling):
             c = ref.derive(p_s, n_s, self.r.scene.frame_record(t, r.width, r.height),
                            ref.PHI[update_index(t, self.params["order"])], r.width, r.height)
         self.captured = dict(p_center=c[0], n_center=c[1], p_quad=c[2], n_quad=c[3], sample=shades[0].get(),
-                             p_sample=p_s, n_sample=n_s)
+                             p_sample=p_s, n_sample=n_s, static=statics[0].reshape(-1, 2, 4) if statics else None)
         return out
 
     def _adaptive_samples(self, t):
-        extra, base = super()._adaptive_samples(t)
+        extra, base, static = super()._adaptive_samples(t)
         self.captured_extra = extra.get()
-        return extra, base
+        self.captured_extra_static = static.get()
+        return extra, base, static
 
 
 def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
@@ -111,7 +114,7 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
     for t in range(frames):
         have = m.last_t is not None
         tau = list(m.tau)
-        state = ref.State(buffers=m.buffers.get().reshape(K, n, 4).copy(),
+        state = ref.State(buffers=m.buffers.get().reshape(-1, n, 4).copy(),
                           n_prev=m.n_buf[0].get().copy() if have else np.zeros(n, np.uint8),
                           has_buffer=sum(1 << k for k in range(K) if tau[k] is not None),
                           ring=m.ring.get().copy() if m.dynamic else None)
@@ -123,9 +126,14 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
                          scene.frame_record(t, W, H), frame_prev,
                          [scene.frame_record(tk if tk is not None else t, W, H) for tk in tau],
                          ref.unpack_extra(m.captured_extra, fail))
+        if m.relight:
+            inp.static = cap["static"]
+            inp.extra_static = ref.unpack_extra(m.captured_extra_static, fail, 8).reshape(n, K, 2, 4) \
+                if m.params["adaptive"] == "on" else None
+            inp.shininess = r.d_shininess.get()
         prm = ref.Params(i=update_index(t, m.params["order"]), ring_slot=t % K, table=m._table,  # the table it used
                          tau_b=m.params["tau_b"], tau_e=m.params["tau_e"], depth_tol=m.params["depth_tol"],
-                         dynamic=m.dynamic, adaptive=m.params["adaptive"] == "on")
+                         dynamic=m.dynamic, adaptive=m.params["adaptive"] == "on", relight=m.relight)
         t0 = time.perf_counter()
         res = ref.amortized_frame(inp, state, prm, W, H)
         # The update pass from the kernel's ε^ (checked against res.eps_hat in test_residual).
@@ -134,7 +142,7 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
         got = dict(color=fo.color.reshape(-1, 3).astype(np.float64), fail=fail,
                    evals=fo.evals.reshape(-1), n_next=fo.maps["N"].reshape(-1),
                    alpha=fo.maps["alpha"].reshape(-1).astype(np.float64),
-                   buffers=m.buffers.get().reshape(K, n, 4).copy(), n_buf=m.n_buf[0].get().copy(),
+                   buffers=m.buffers.get().reshape(-1, n, 4).copy(), n_buf=m.n_buf[0].get().copy(),
                    b_tilde=m.b_tilde.get().astype(np.float64), f_tilde=m.f_tilde.get().astype(np.float64),
                    eps_hat=fo.maps["residual"].reshape(-1).astype(np.float64) if m.dynamic else None,
                    ring=m.ring.get().copy() if m.dynamic else None)
@@ -160,24 +168,30 @@ def scenario(name: str):
                "motion": {"type": "pan", "velocity": [0.06, 0.025, 0]}}
         return Scene.load(SCENES / "brick.toml").with_camera(camera_table(cam)), 12, {"tau_b": 0.1}
     if name == "disocclusion-round-robin":  # a box sliding across the wall, static camera, no residual
-        return Scene.load(SCENES / "disocclusion.toml"), 10, {"order": "round_robin", "residual": "off"}
+        return Scene.load(SCENES / "disocclusion.toml"), 10, {"order": "round_robin", "residual": "off", "shading": "paper"}
     if name == "disocclusion-cast":  # the same with the pixel and quadrant centers cast, not derived
-        return Scene.load(SCENES / "disocclusion.toml"), 8, {"points": "cast", "residual": "off"}
+        return Scene.load(SCENES / "disocclusion.toml"), 8, {"points": "cast", "residual": "off", "shading": "paper"}
     if name == "disocclusion-pan-dynamic":  # a faster box and a panning camera; residual on, no adaptive
         sc = _with(Scene.load(SCENES / "disocclusion.toml"),
                    motions={1: {"type": "translate", "velocity": [0.15, 0.03, 0]}},
                    camera={"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40,
                            "motion": {"type": "pan", "velocity": [-0.04, 0.02, 0]}})
-        return sc, 9, {"adaptive": "off", "tau_b": 0.5, "depth_tol": 0.02, "tau_e": 0.01}
+        return sc, 9, {"adaptive": "off", "tau_b": 0.5, "depth_tol": 0.02, "tau_e": 0.01, "shading": "paper"}
     if name == "moving-light-dynamic":  # a light orbiting a specular ball, slow pan: the residual path (§6)
         sc = Scene.load(SCENES / "moving_light.toml")
         cam = dict(sc.raw["camera"], motion={"type": "pan", "velocity": [0.02, -0.01, 0]})
-        return sc.with_camera(camera_table(cam)), 10, {"tau_e": 0.01, "depth_tol": 0.1}
+        return sc.with_camera(camera_table(cam)), 10, {"tau_e": 0.01, "depth_tol": 0.1, "shading": "paper"}
+    if name == "moving-light-relight":  # the same with the static layer amortized and lit every frame
+        sc = Scene.load(SCENES / "moving_light.toml")
+        cam = dict(sc.raw["camera"], motion={"type": "pan", "velocity": [0.02, -0.01, 0]})
+        return sc.with_camera(camera_table(cam)), 10, {"depth_tol": 0.1, "shading": "relight"}
+    if name == "teapot-relight":  # several objects and materials, relit (the default where light moves)
+        return Scene.load(SCENES / "teapot.toml"), 8, {}
     raise KeyError(name)
 
 
 SCENARIOS = ["pan-irregular", "disocclusion-round-robin", "disocclusion-cast", "disocclusion-pan-dynamic",
-             "moving-light-dynamic"]
+             "moving-light-dynamic", "moving-light-relight", "teapot-relight"]
 _RUNS: dict[str, list[dict]] = {}
 
 
@@ -269,21 +283,25 @@ def test_buffers(frames):
     initialised = 0
     for f in frames:
         i, got, want = f["prm"].i, f["got"]["buffers"], f["upd"].buffers
-        for k in range(K):
-            if k == i:
+        planes = [(k, k) for k in range(K)] + ([(K + k, k) for k in range(K)] if f["prm"].relight else [])
+        for k, kb in planes:  # plane k of buffer kb
+            if kb == i:
                 continue
-            if f["state"].has_buffer & (1 << k) or not f["prm"].adaptive:
+            if f["state"].has_buffer & (1 << kb) or not f["prm"].adaptive:
                 assert np.array_equal(got[k].view(np.uint16), f["state"].buffers[k].view(np.uint16)), \
                     f"frame {f['t']}: buffer {k} changed, but only b_{i} is written"
             else:
                 ok = ~f["upd"].unsure("fail")
                 assert np.array_equal(got[k][ok].view(np.uint16), want[k][ok].view(np.uint16)), \
                     f"frame {f['t']}: unwritten buffer {k} not filled from its adaptive samples"
-                initialised += int(np.any(got[k][:, 3] > 0))
+                initialised += int(np.any(got[k][:, 3] > 0)) if k < K else 0
         np.testing.assert_array_equal(got[i][:, 3], want[i][:, 3], err_msg=f"frame {f['t']}: depth of b_{i}")
         ok = ~f["upd"].unsure("buffer")
         np.testing.assert_allclose(got[i][ok, :3].astype(np.float64), want[i][ok, :3].astype(np.float64),
                                    rtol=1e-3, atol=1e-4, err_msg=f"frame {f['t']}: b_{i}")
+        if f["prm"].relight:
+            np.testing.assert_allclose(got[K + i][ok].astype(np.float64), want[K + i][ok].astype(np.float64),
+                                       rtol=1e-3, atol=1e-4, err_msg=f"frame {f['t']}: b_{i}'s normal and ks")
     if frames[0]["prm"].adaptive:
         assert initialised == K - 1, f"{initialised} buffers filled at start-up, expected {K - 1}"
 
@@ -427,7 +445,7 @@ __kernel void probe(__global const float2* r_s, __global const float* r_r, __glo
     float8 acc[4];  // r, g, b, w planes
     for (int c = 0; c < 4; ++c) acc[c] = (float8)(0.0f);
     uint ok = reconstruct8(r_k[j], (float8)(r_s[j].x), (float8)(r_s[j].y), (float8)(1.0f), (float8)(r_r[j]), 1,
-                           r_intr, 4, 4, r_planes + (size_t)j * 4 * 16 * 4, 16, 0.5f, acc);
+                           r_intr, 4, 4, r_planes + (size_t)j * 4 * 16 * 4, 16, 0.5f, acc, 0);
     rw_ok[j] = (ok & 1u) << r_k[j];
     rw_acc[j] = (float4)(acc[0].s0, acc[1].s0, acc[2].s0, acc[3].s0);
 }

@@ -20,6 +20,7 @@ class MaterialInfo:
     id: int  # the switch index in shaders/shade.cl
     params: tuple[tuple[str, float], ...]  # (name, default), at most 8
     specular_param: str | None = None  # which parameter scales the specular term, if any
+    shininess: float = 1.0  # the Blinn-Phong exponent materials.cl sets (relit shading reads it)
 
     def specular(self, values: np.ndarray) -> float:
         if self.specular_param is None:
@@ -32,13 +33,13 @@ MATERIALS: dict[str, MaterialInfo] = {
     # Defaults suit a wall of 8×6 object units seen at 512×384; the tables in shaders/materials.cl
     # say what each parameter means.
     "brick": MaterialInfo(0, (("scale", 10.0), ("aspect", 0.5), ("mortar", 0.08), ("pits", 0.3),
-                              ("bump", 1.0), ("seed", 0.0), ("variation", 1.0), ("ks", 0.25)), "ks"),
+                              ("bump", 1.0), ("seed", 0.0), ("variation", 1.0), ("ks", 0.25)), "ks", 24.0),
     "marble_checker": MaterialInfo(1, (("scale", 1.0), ("veins", 2.0), ("turbulence", 3.0), ("bump", 1.0),
-                                       ("seed", 0.0), ("grout", 0.02), ("contrast", 0.85), ("ks", 0.6)), "ks"),
+                                       ("seed", 0.0), ("grout", 0.02), ("contrast", 0.85), ("ks", 0.6)), "ks", 80.0),
     "wood": MaterialInfo(2, (("scale", 6.0), ("distortion", 0.5), ("grain", 24.0), ("bump", 1.0),
-                             ("seed", 0.0), ("axis", 1.0), ("grain_amt", 0.4), ("ks", 0.3)), "ks"),
+                             ("seed", 0.0), ("axis", 1.0), ("grain_amt", 0.4), ("ks", 0.3)), "ks", 32.0),
     "voronoi": MaterialInfo(3, (("scale", 6.0), ("jitter", 0.9), ("groove", 0.12), ("bump", 1.0),
-                                ("seed", 0.0), ("variation", 1.0), ("roughness", 0.5), ("ks", 0.5)), "ks"),
+                                ("seed", 0.0), ("variation", 1.0), ("roughness", 0.5), ("ks", 0.5)), "ks", 48.0),
 }
 
 

@@ -48,6 +48,9 @@
 
 #include "common/frame.cl"
 #include "common/fetch.cl"
+#ifdef RELIGHT
+#include "materials.cl"
+#endif
 
 #define K 4
 #define NL 8
@@ -150,15 +153,35 @@ FM_INLINE float8 min_depth8(float8 a, float8 b, float8 c, float8 d, float8 fx, f
 // o_k = ((w10 + w11) / w_k, (w01 + w11) / w_k). The tent is separable, so these are
 // (wx1 / (wx0 + wx1), wy1 / (wy0 + wy1)) and w_k = (wx0 + wx1)(wy0 + wy1).
 // Lanes in lanes_on (bit j) that pass the frustum and depth tests add w_k b_k(.) to lane j of
-// acc[0..3] (r, g, b, w planes);
+// acc (r, g, b, w planes, and with RELIGHT the second plane's four channels in acc[4..7]), or,
+// given a lighting context `lc` (RELIGHT, step 3), w_k L_t(b_k(.)): the buffer's static layer
+// lit at frame t (relight8);
 // returns the bits of the lanes that passed. The fetch is bilinear_half4_min_depth (fetch.cl):
 // the depth test uses the interpolated depth, and a zero-depth texel of nonzero weight fails.
+// Both planes of a buffer (RELIGHT: NPLANES = 2) are read with the same addressing.
+#ifdef RELIGHT
+#define NPLANES 2
+typedef struct {
+    float8 px, py, pz;  // world position at x_c, frame t
+    float8 inv[9];      // world->object rows of the pixel's object (the normal's map, frame.cl normal_to_world)
+    float8 flip;        // +1 / -1: light the side the camera sees (as pass "shade")
+    float8 shininess;   // the material's exponent (MaterialInfo.shininess)
+    float3 eye, light, light_color;
+    float ambient;
+} LightCtx;
+FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb);
+#else
+#define NPLANES 1
+typedef int LightCtx;
+#endif
+
 FM_INLINE uint finish_reconstruct8(int8 on, uint live, float8 md, float8* v, float8 Z, float8 w, float depth_tol,
-                                   float8* acc);
+                                   float8* acc, const LightCtx* lc);
 
 FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int lanes_on,
                          __global const float4* intr, int width, int height,
-                         __global const half* r_buffers, int npx, float depth_tol, float8* acc) {
+                         __global const half* r_buffers, int npx, float depth_tol, float8* acc,
+                         const LightCtx* lc) {
     const float phx = (k & 1) ? 0.25f : -0.25f, phy = (k & 2) ? 0.25f : -0.25f;
     __global const float* in = (__global const float*)intr;
     float8 iz = inv_depth8(Z);
@@ -189,9 +212,8 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     i00.v = y0 + x0; i01.v = y0 + x1; i10.v = y1 + x0; i11.v = y1 + x1;
     // The 2×2 texels of the 8 pixels, one 64-bit word (4 halves) each; indices are clamped, so
     // every lane reads (lanes off are masked below).
-    __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)k * npx * 4);
     UL8 ta, tb, tc, td;
-    float8 v[4], md;
+    float8 v[4 * NPLANES], md;
     // Nearest sampling: with r <= 1/2 one of each pair of tent weights is 0 (paper §5.1: under
     // panning each buffer "effectively undergoes nearest-sampling"), so o_k is 0 or 1 and the
     // bilinear fetch lands on a texel (bfx = bfy = 0). When it does for every live lane, texel a
@@ -201,17 +223,23 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     uint exact = mask_bits8((bfx == 0.0f) & (bfy == 0.0f));
     if ((exact & live) == live) {
         int a0 = i00.s[0];
-        if (mask_bits8(i00.v == a0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7)) == 0xFFu) {
+        int contiguous = mask_bits8(i00.v == a0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7)) == 0xFFu;
 #pragma unroll
-            for (int j = 0; j < NL; ++j) ta.s[j] = ub[a0 + j];
-        } else {
+        for (int pl = 0; pl < NPLANES; ++pl) {
+            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)(k + pl * K) * npx * 4);
+            if (contiguous) {
 #pragma unroll
-            for (int j = 0; j < NL; ++j) ta.s[j] = ub[i00.s[j]];
+                for (int j = 0; j < NL; ++j) ta.s[j] = ub[a0 + j];
+            } else {
+#pragma unroll
+                for (int j = 0; j < NL; ++j) ta.s[j] = ub[i00.s[j]];
+            }
+#pragma unroll
+            for (int c = 0; c < 4; ++c)
+                v[4 * pl + c] = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
         }
-#pragma unroll
-        for (int c = 0; c < 4; ++c) v[c] = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
         md = v[3];
-        return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc);
+        return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc, lc);
     }
     // Neighbouring texels: when the 8 pixels' 2×2 blocks are side by side on two rows (a pan:
     // every lane reprojects by the same offset), texel b of lane j is texel a of lane j + 1. The
@@ -222,52 +250,95 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     int8 side = (i00.v == b0 + lane) & (i01.v == b0 + 1 + lane) & (i10.v == b1 + lane) & (i11.v == b1 + 1 + lane);
     if (mask_bits8(side) == 0xFFu) {
 #pragma unroll
-        for (int j = 0; j < NL; ++j) { ta.s[j] = ub[b0 + j]; tc.s[j] = ub[b1 + j]; }
-        F4 e0, e1;
-        e0.v = halves_to_float4(convert_uint4((ulong4)(ub[b0 + NL]) >> (ulong4)(0, 16, 32, 48) & 0xffffUL));
-        e1.v = halves_to_float4(convert_uint4((ulong4)(ub[b1 + NL]) >> (ulong4)(0, 16, 32, 48) & 0xffffUL));
+        for (int pl = 0; pl < NPLANES; ++pl) {
+            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)(k + pl * K) * npx * 4);
+#pragma unroll
+            for (int j = 0; j < NL; ++j) { ta.s[j] = ub[b0 + j]; tc.s[j] = ub[b1 + j]; }
+            F4 e0, e1;
+            e0.v = halves_to_float4(convert_uint4((ulong4)(ub[b0 + NL]) >> (ulong4)(0, 16, 32, 48) & 0xffffUL));
+            e1.v = halves_to_float4(convert_uint4((ulong4)(ub[b1 + NL]) >> (ulong4)(0, 16, 32, 48) & 0xffffUL));
+#pragma unroll
+            for (int c = 0; c < 4; ++c) {
+                float8 a = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
+                float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
+                float8 b = (float8)(a.s1, a.s2, a.s3, a.s4, a.s5, a.s6, a.s7, e0.s[c]);
+                float8 d = (float8)(cc.s1, cc.s2, cc.s3, cc.s4, cc.s5, cc.s6, cc.s7, e1.s[c]);
+                v[4 * pl + c] = bilinear8(a, b, cc, d, bfx, bfy);
+                if (pl == 0 && c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
+            }
+        }
+        return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc, lc);
+    }
+#pragma unroll
+    for (int pl = 0; pl < NPLANES; ++pl) {
+        __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)(k + pl * K) * npx * 4);
+#pragma unroll
+        for (int j = 0; j < NL; ++j) {
+            ta.s[j] = ub[i00.s[j]]; tb.s[j] = ub[i01.s[j]]; tc.s[j] = ub[i10.s[j]]; td.s[j] = ub[i11.s[j]];
+        }
 #pragma unroll
         for (int c = 0; c < 4; ++c) {
             float8 a = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
+            float8 b = halves_to_float8(convert_uint8((tb.v >> (ulong)(16 * c)) & 0xffffUL));
             float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
-            float8 b = (float8)(a.s1, a.s2, a.s3, a.s4, a.s5, a.s6, a.s7, e0.s[c]);
-            float8 d = (float8)(cc.s1, cc.s2, cc.s3, cc.s4, cc.s5, cc.s6, cc.s7, e1.s[c]);
-            v[c] = bilinear8(a, b, cc, d, bfx, bfy);
-            if (c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
+            float8 d = halves_to_float8(convert_uint8((td.v >> (ulong)(16 * c)) & 0xffffUL));
+            v[4 * pl + c] = bilinear8(a, b, cc, d, bfx, bfy);
+            if (pl == 0 && c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
         }
-        return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc);
     }
-#pragma unroll
-    for (int j = 0; j < NL; ++j) {
-        ta.s[j] = ub[i00.s[j]]; tb.s[j] = ub[i01.s[j]]; tc.s[j] = ub[i10.s[j]]; td.s[j] = ub[i11.s[j]];
-    }
-#pragma unroll
-    for (int c = 0; c < 4; ++c) {
-        float8 a = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
-        float8 b = halves_to_float8(convert_uint8((tb.v >> (ulong)(16 * c)) & 0xffffUL));
-        float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
-        float8 d = halves_to_float8(convert_uint8((td.v >> (ulong)(16 * c)) & 0xffffUL));
-        v[c] = bilinear8(a, b, cc, d, bfx, bfy);
-        if (c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
-    }
-    return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc);
+    return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc, lc);
 }
 
 // The depth and frustum verdict of reconstruct8's lanes and their accumulation into acc.
 FM_INLINE uint finish_reconstruct8(int8 on, uint live, float8 md, float8* v, float8 Z, float8 w, float depth_tol,
-                                   float8* acc) {
+                                   float8* acc, const LightCtx* lc) {
     int8 pass = on & (md > 0.0f) & (abs8(Z - v[3]) <= depth_tol * abs8(Z));
     uint ok = mask_bits8(pass) & live;
+    if (ok == 0u) return 0u;
     int8 okv = bits_mask8(ok);
-    float8 wr = w * v[0];
-    float8 wg = w * v[1];
-    float8 wb = w * v[2];
-    acc[0] = okv ? acc[0] + wr : acc[0];
-    acc[1] = okv ? acc[1] + wg : acc[1];
-    acc[2] = okv ? acc[2] + wb : acc[2];
+    float8 c0 = v[0], c1 = v[1], c2 = v[2];
+#ifdef RELIGHT
+    if (lc) {  // step 3 with the static layer: the buffer's reconstruction lit at frame t
+        float8 rgb[3];
+        relight8(lc, v, rgb);
+        c0 = rgb[0]; c1 = rgb[1]; c2 = rgb[2];
+    } else {
+#pragma unroll
+        for (int c = 4; c < 8; ++c) acc[c] = okv ? acc[c] + w * v[c] : acc[c];
+    }
+#endif
+    acc[0] = okv ? acc[0] + w * c0 : acc[0];
+    acc[1] = okv ? acc[1] + w * c1 : acc[1];
+    acc[2] = okv ? acc[2] + w * c2 : acc[2];
     acc[3] = okv ? acc[3] + w : acc[3];
     return ok;
 }
+
+#ifdef RELIGHT
+// L_t of a buffer's reconstructed static layer v (v[0..2] albedo, v[4..6] the mean of the bumped
+// object-space unit normals, v[7] ks; eq. 12 averages them like colours): pass "shade"'s lighting
+// at frame t. The mean of spread normals is shorter than 1; Toksvig (1994) widens the lobe to
+// s' = s f, f = |n| / (|n| + s (1 - |n|)), and scales its peak by (1 + s') / (1 + s), the ratio of
+// the lobes' normalizations, so that averaged bumps do not sharpen the highlight.
+FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb) {
+    float8 nx = v[4], ny = v[5], nz = v[6];
+    float8 wx = c->inv[0] * nx + c->inv[3] * ny + c->inv[6] * nz;
+    float8 wy = c->inv[1] * nx + c->inv[4] * ny + c->inv[7] * nz;
+    float8 wz = c->inv[2] * nx + c->inv[5] * ny + c->inv[8] * nz;
+    float8 rw = nz_rsqrt_x8(max8(wx * wx + wy * wy + wz * wz, (float8)(1e-30f))) * c->flip;
+    wx *= rw; wy *= rw; wz *= rw;
+    float8 len = min8(nz_sqrt_x8(max8(nx * nx + ny * ny + nz * nz, (float8)(1e-30f))), (float8)(1.0f));
+    float8 s0 = c->shininess;
+    float8 f = len / max8(len + s0 * (1.0f - len), (float8)(1e-6f));
+    Material_x8 m;
+    m.ar = v[0]; m.ag = v[1]; m.ab = v[2];
+    m.nx = nx; m.ny = ny; m.nz = nz;  // (unused by the lighting)
+    m.shininess = s0 * f;
+    m.ks = v[7] * (1.0f + m.shininess) / (1.0f + s0);
+    lighting_x8(&m, wx, wy, wz, c->px, c->py, c->pz, c->eye, c->light, c->light_color, c->ambient,
+                &rgb[0], &rgb[1], &rgb[2]);
+}
+#endif
 
 // {{{ frame.cl's per-pixel transforms with dot() written out (dot is a library call on PoCL),
 // in the same order of operations: the same bits.
@@ -391,7 +462,11 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
                      int width, int height, int i_t, float depth_tol, int has_buffer,
                      __global float4* rw_b_tilde, __global float4* rw_f_tilde,
                      __global uchar* rw_fail, __global float4* rw_aux,
-                     __global char4* rw_residual_ring, int ring_slot) {
+                     __global char4* rw_residual_ring, int ring_slot
+#ifdef RELIGHT
+                     , __global const float* r_shininess, __global float4* rw_b_tilde2
+#endif
+                     ) {
     int xb = get_global_id(0) * NL, y = get_global_id(1);
     if (xb >= width) return;
     int nvalid = fm_imin(NL, width - xb);
@@ -407,6 +482,9 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     // The 8 pixels' surfaces: with DERIVED the sample's (r_p_center/r_n_center hold it), else
     // the casts at x_c (r_p_center) and x_q (r_p_quad).
     F8 sx, sy, sz, sw, nx, ny, nz, nw_, qx8, qy8, qz8, qw, qdw;
+#ifdef RELIGHT
+    F8 lpx, lpy, lpz;  // the object-space point at x_c, for the lighting of step 3
+#endif
 #pragma unroll
     for (int j = 0; j < NL; ++j) {
         int p = y * width + fm_imin(xb + j, width - 1);
@@ -462,6 +540,9 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         Pc = P;
         Pq.x = qx8.v; Pq.y = qy8.v; Pq.z = qz8.v;
         dq = qdw.v;
+#endif
+#ifdef RELIGHT
+        lpx.v = Pc.x; lpy.v = Pc.y; lpz.v = Pc.z;
 #endif
         // Surface tangents at x_c (frame.cl surface_tangents).
         V8 t_x, t_y;
@@ -569,6 +650,9 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
             float3 Pqv = (float3)(qx8.s[j], qy8.s[j], qz8.s[j]);
             float dqj = qdw.s[j];
 #endif
+#ifdef RELIGHT
+            lpx.s[j] = Pcv.x; lpy.s[j] = Pcv.y; lpz.s[j] = Pcv.z;
+#endif
             float4 r = (float4)(0.5f);
             Lanes3 pc;
             pc.x = pc.y = pc.z = (float4)(0.0f);
@@ -610,10 +694,44 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         // }}}
     }
 
-    float8 f_acc[4], b_acc[4];  // rgb, w of the 8 pixels
+#ifdef RELIGHT
+    // Step 3 lights each buffer's static layer at frame t: the pixel's world point, its object's
+    // normal map and material exponent, and the side of the surface the camera sees.
+    LightCtx lctx;
+    const LightCtx* step3 = &lctx;
+    {
+        F8 wx, wy, wz, fl, sh, iv[9];
+        float3 eye = fr_now[FR_EYE].xyz;
 #pragma unroll
-    for (int c = 0; c < 4; ++c) { f_acc[c] = (float8)(0.0f); b_acc[c] = (float8)(0.0f); }
-    F8 fa[4], ba_[4];
+        for (int j = 0; j < NL; ++j) {
+            int o = (int)sw.s[j], os = o < 0 ? 0 : o;
+            __global const float4* m = fr_now + FR_OBJ + FR_OBJ_STRIDE * os;
+            __global const float4* inv = m + 3;
+            float3 pw = g_affine3(m, (float3)(lpx.s[j], lpy.s[j], lpz.s[j]));
+            wx.s[j] = pw.x; wy.s[j] = pw.y; wz.s[j] = pw.z;
+#pragma unroll
+            for (int r = 0; r < 3; ++r) { iv[3 * r].s[j] = inv[r].x; iv[3 * r + 1].s[j] = inv[r].y; iv[3 * r + 2].s[j] = inv[r].z; }
+            float3 ng = inv[0].xyz * nx.s[j] + inv[1].xyz * ny.s[j] + inv[2].xyz * nz.s[j];
+            fl.s[j] = g_dot3(ng, eye - pw) < 0.0f ? -1.0f : 1.0f;
+            sh.s[j] = r_shininess[os];
+        }
+        lctx.px = wx.v; lctx.py = wy.v; lctx.pz = wz.v;
+#pragma unroll
+        for (int e = 0; e < 9; ++e) lctx.inv[e] = iv[e].v;
+        lctx.flip = fl.v; lctx.shininess = sh.v;
+        lctx.eye = eye; lctx.light = fr_now[FR_LIGHT].xyz;
+        float4 lcw = fr_now[FR_LIGHT_COLOR];
+        lctx.light_color = lcw.xyz; lctx.ambient = lcw.w;
+    }
+#else
+    const LightCtx* step3 = 0;
+#endif
+    float8 f_acc[4], b_acc[4 * NPLANES];  // rgb, w of the 8 pixels (RELIGHT: b~'s second plane in 4..7)
+#pragma unroll
+    for (int c = 0; c < 4; ++c) f_acc[c] = (float8)(0.0f);
+#pragma unroll
+    for (int c = 0; c < 4 * NPLANES; ++c) b_acc[c] = (float8)(0.0f);
+    F8 fa[4], ba_[4 * NPLANES];
     uint ok_k[K];
 #pragma unroll
     for (int k = 0; k < K; ++k) {
@@ -621,12 +739,14 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         if (!(has_buffer & (1 << k))) continue;
         float8 R = rr[k].v;
         ok_k[k] = reconstruct8(k, pcx[k].v, pcy[k].v, pcz[k].v, 2.0f * R, c_on,
-                               r_lanes, width, height, r_buffers, npx, depth_tol, f_acc);
+                               r_lanes, width, height, r_buffers, npx, depth_tol, f_acc, step3);
         reconstruct8(k, pqx[k].v, pqy[k].v, pqz[k].v, R, q_on,
-                     r_lanes, width, height, r_buffers, npx, depth_tol, b_acc);
+                     r_lanes, width, height, r_buffers, npx, depth_tol, b_acc, 0);
     }
 #pragma unroll
-    for (int c = 0; c < 4; ++c) { fa[c].v = f_acc[c]; ba_[c].v = b_acc[c]; }
+    for (int c = 0; c < 4; ++c) fa[c].v = f_acc[c];
+#pragma unroll
+    for (int c = 0; c < 4 * NPLANES; ++c) ba_[c].v = b_acc[c];
 #pragma unroll
     for (int j = 0; j < NL; ++j) {
         if (j >= nvalid) continue;
@@ -639,6 +759,10 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         float4 ba = (float4)(ba_[0].s[j], ba_[1].s[j], ba_[2].s[j], ba_[3].s[j]);
         float3 b_tilde = ba.w > 0.0f ? ba.xyz / ba.w : (float3)(0.0f);
         rw_b_tilde[p] = (float4)(b_tilde, ba.w);
+#ifdef RELIGHT
+        float4 bb = (float4)(ba_[4].s[j], ba_[5].s[j], ba_[6].s[j], ba_[7].s[j]);
+        rw_b_tilde2[p] = ba.w > 0.0f ? bb / ba.w : (float4)(0.0f);
+#endif
         rw_f_tilde[p] = (float4)(fa[0].s[j], fa[1].s[j], fa[2].s[j], fa[3].s[j]);
         rw_fail[p] = fail;
         rw_aux[p] = (float4)(a_vx[j], a_vy[j], n_prev, a_dq[j]);

@@ -123,7 +123,12 @@ __kernel void update(__global const float4* r_sample,
                      __global const float* r_eps_hat, float tau_e,
                      int width, int height, int i_t, int has_buffer,
                      __global half* rw_buffers, __global uchar* rw_n_next, __global float* rw_color,
-                     __global float* rw_alpha, __global uchar* rw_evals) {
+                     __global float* rw_alpha, __global uchar* rw_evals
+#ifdef RELIGHT
+                     , __global const float4* r_sample_static, __global const float4* r_b_tilde2,
+                     __global const float4* r_extra_static
+#endif
+                     ) {
     int xb = get_global_id(0) * NL, y = get_global_id(1);
     if (xb >= width) return;
     int nvalid = fm_imin(NL, width - xb);
@@ -172,6 +177,26 @@ __kernel void update(__global const float4* r_sample,
     h0.v = float_to_half8(alpha * sr.v + one_a * btr.v) | (float_to_half8(alpha * sg.v + one_a * btg.v) << 16);
     h1.v = float_to_half8(alpha * sb.v + one_a * btb.v) | (float_to_half8(dq.v) << 16);
     __global uint2* plane_i = (__global uint2*)(rw_buffers + (size_t)i_t * npx * 4);
+#ifdef RELIGHT
+    // The static layer (eq. 12 on the sample's albedo, bumped normal and ks): plane i holds the
+    // albedo where the colour would be, plane K + i the normal and ks; s_t itself (lit) still
+    // enters the output below.
+    F8 a0, a1, a2, m0, m1, m2, m3, c0, c1, c2, c3;
+#pragma unroll
+    for (int j = 0; j < NL; ++j) {
+        int p = row + fm_imin(xb + j, width - 1);
+        float4 sa = r_sample_static[2 * p], sn = r_sample_static[2 * p + 1], b2 = r_b_tilde2[p];
+        a0.s[j] = sa.x; a1.s[j] = sa.y; a2.s[j] = sa.z;
+        m0.s[j] = sn.x; m1.s[j] = sn.y; m2.s[j] = sn.z; m3.s[j] = sn.w;
+        c0.s[j] = b2.x; c1.s[j] = b2.y; c2.s[j] = b2.z; c3.s[j] = b2.w;
+    }
+    h0.v = float_to_half8(alpha * a0.v + one_a * btr.v) | (float_to_half8(alpha * a1.v + one_a * btg.v) << 16);
+    h1.v = float_to_half8(alpha * a2.v + one_a * btb.v) | (float_to_half8(dq.v) << 16);
+    U8 g0, g1;
+    g0.v = float_to_half8(alpha * m0.v + one_a * c0.v) | (float_to_half8(alpha * m1.v + one_a * c1.v) << 16);
+    g1.v = float_to_half8(alpha * m2.v + one_a * c2.v) | (float_to_half8(alpha * m3.v + one_a * c3.v) << 16);
+    __global uint2* plane_i2 = (__global uint2*)(rw_buffers + (size_t)(K + i_t) * npx * 4);
+#endif
 
     // Step 3 (eq. 20) with the adaptive samples standing in for the buffers that failed (§5.3).
     int8 f = fl.v;
@@ -192,7 +217,15 @@ __kernel void update(__global const float4* r_sample,
                 wsum.s[j] += we.s[j];
                 // A buffer never written before starts from its own adaptive sample (taken at its
                 // quadrant, p + phi_k + g): first sight, alpha = 1, for that buffer (§4.2.1).
-                if (!(has_buffer & (1 << k)) && k != i_t) store_half4(rw_buffers + (size_t)k * npx * 4, p, ex);
+                if (!(has_buffer & (1 << k)) && k != i_t) {
+#ifdef RELIGHT
+                    int e = base.s[j] + m - 1;
+                    store_half4(rw_buffers + (size_t)k * npx * 4, p, r_extra_static[2 * e]);
+                    store_half4(rw_buffers + (size_t)(K + k) * npx * 4, p, r_extra_static[2 * e + 1]);
+#else
+                    store_half4(rw_buffers + (size_t)k * npx * 4, p, ex);
+#endif
+                }
             }
         }
     }
@@ -216,6 +249,9 @@ __kernel void update(__global const float4* r_sample,
     for (int j = 0; j < nvalid; ++j) {
         int p = row + xb + j;
         plane_i[p] = (uint2)(h0.s[j], h1.s[j]);
+#ifdef RELIGHT
+        plane_i2[p] = (uint2)(g0.s[j], g1.s[j]);
+#endif
         rw_color[3 * p] = cr.s[j];
         rw_color[3 * p + 1] = cg.s[j];
         rw_color[3 * p + 2] = cb.s[j];

@@ -31,6 +31,12 @@ One frame t with i = i(t) (shaders/amortized/{gather,residual,update}.cl, workbe
                         buffers with the mean weight of the others (eq. 20, §5.3, as update.cl)
            N_t          (a² + (1 − a)²/N_{t-1})^-1 with the rate a (eq. 8)
 
+Relit shading (Params.relight, shading = relight): the buffers hold the static layer instead of
+the colour, plane k albedo + depth and plane K + k the bumped object-space normal + ks, blended
+by eq. 12 from the sample's static layer (Inputs.static); step 3 lights each buffer's
+reconstruction at frame t (`relight`: shade.cl's lighting with Toksvig's lobe for the shortened
+mean normal) and sums w_k L_t(b_k(.)); the residual is not used.
+
 The 16-tap sum of eq. 16 is computed directly (every texel ⌊p_k⌋ + Δ with its tent weight), not
 through the kernel's bilinear form (eq. 18, 19), so that comparing with the kernel also checks
 that equivalence. The reprojection test does what the kernel does: the depth test uses the
@@ -86,13 +92,16 @@ class Inputs:
     frame_prev: np.ndarray  # of the previous frame (t − 1; t itself on the first frame)
     frame_tau: list[np.ndarray]  # and of τ_k, the frame buffer k was last written (t if never)
     extra: np.ndarray | None = None  # (n, K, 4) adaptive sample for buffer k of pixel p (NaN: none)
+    static: np.ndarray | None = None  # relight: (n, 2, 4) the sample's static layer (albedo, depth | normal, ks)
+    extra_static: np.ndarray | None = None  # relight: (n, K, 2, 4) the adaptive samples' static layer
+    shininess: np.ndarray | None = None  # relight: (objects,) the materials' exponents
 
 
 @dataclass
 class State:
     """The method's state before frame t."""
 
-    buffers: np.ndarray  # (K, n, 4) float16
+    buffers: np.ndarray  # (K, n, 4) float16 (relight: (2K, n, 4))
     n_prev: np.ndarray  # (n,) uint8 N_{t-1} (0 everywhere on the first frame)
     has_buffer: int  # bit k: buffer k written at least once
     ring: np.ndarray | None = None  # (n, 4) int8 residual ring (DYNAMIC only)
@@ -108,6 +117,7 @@ class Params:
     depth_tol: float = 0.01
     dynamic: bool = False
     adaptive: bool = True
+    relight: bool = False
 
 
 @dataclass
@@ -158,15 +168,15 @@ def adaptive_list(fail: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return base, pix * K + kk
 
 
-def unpack_extra(packed: np.ndarray, fail: np.ndarray) -> np.ndarray:
-    """(n, K, 4) from the method's packed adaptive samples: pixel order, then k ascending over
+def unpack_extra(packed: np.ndarray, fail: np.ndarray, channels: int = 4) -> np.ndarray:
+    """(n, K, channels) from the method's packed adaptive samples: pixel order, then k ascending over
     the set bits of the fail mask it drew them for (workbench/methods/amortized.py)."""
     n = len(fail)
     bits = ((np.asarray(fail, np.uint8)[:, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
     pix, kk = np.nonzero(bits)
-    out = np.full((n, K, 4), np.nan)
+    out = np.full((n, K, channels), np.nan)
     if len(pix):
-        out[pix, kk] = np.asarray(packed, np.float64).reshape(-1, 4)[: len(pix)]
+        out[pix, kk] = np.asarray(packed, np.float64).reshape(-1, channels)[: len(pix)]
     return out
 
 
@@ -336,12 +346,14 @@ class Reprojection:
     ok: np.ndarray  # inside the frustum, w_k > 0, and passes the min-depth and depth tests
     w: np.ndarray  # w_k = Σ_Δ w_Δ (0 where it does not pass)
     value: np.ndarray  # (n, 4) Σ_Δ w_Δ b[⌊p_k⌋ + Δ] (0 where it does not pass)
+    value2: np.ndarray | None  # the same from the buffer's second plane (relight)
     w_all: np.ndarray  # w_k whether or not it passes
     uncertain: np.ndarray  # some decision within a margin of its threshold
 
 
 def reproject_into_buffer(plane: np.ndarray, fr_k: np.ndarray, k: int, obj: np.ndarray, p_obj: np.ndarray,
-                          r: np.ndarray, depth_tol: float, width: int, height: int) -> Reprojection:
+                          r: np.ndarray, depth_tol: float, width: int, height: int,
+                          plane2: np.ndarray | None = None) -> Reprojection:
     """Reverse reprojection of surface points into buffer k at its frame τ_k, and its tent sum.
 
     eq. 14: p_k = π_{τ_k}(x) − φ_k in screen space; texel q of buffer k holds the estimate at
@@ -368,7 +380,37 @@ def reproject_into_buffer(plane: np.ndarray, fr_k: np.ndarray, k: int, obj: np.n
     depth_edge = np.abs(np.abs(s[:, 2] - fetched[:, 3]) - depth_tol * np.abs(s[:, 2])) < EPS_DEPTH * np.abs(s[:, 2])
     uncertain = (obj >= 0) & ((border < EPS_POS) | (inside & (near_int | near_clamp | o_near_one
                                                               | (depth_edge & (min_depth > 0)) | (wk < EPS_W))))
-    return Reprojection(ok, np.where(ok, wk, 0.0), np.where(ok[:, None], value, 0.0), wk, uncertain)
+    value2 = None if plane2 is None else np.where(ok[:, None], tent_sum(plane2, q, wd, width, height), 0.0)
+    return Reprojection(ok, np.where(ok, wk, 0.0), np.where(ok[:, None], value, 0.0), value2, wk, uncertain)
+
+
+def relight(albedo: np.ndarray, normal: np.ndarray, ks: np.ndarray, fr: np.ndarray, obj: np.ndarray,
+            p_obj: np.ndarray, n_geo: np.ndarray, shininess: np.ndarray) -> np.ndarray:
+    """L_t of reconstructed static layers (gather.cl relight8): shade.cl's lighting at frame t of
+    albedo, the mean bumped object-space normal (its world direction, turned to the camera's side
+    of the surface by the geometric normal) and ks, with Toksvig's lobe for a mean normal of length
+    |n| < 1: s' = s |n| / (|n| + s (1 − |n|)), ks' = ks (1 + s') / (1 + s)."""
+    from reference.materials import lighting
+
+    n = len(obj)
+    out = np.zeros((n, 3))
+    o = np.maximum(obj, 0)
+    eye, light = fr[L["FR_EYE"], :3], fr[L["FR_LIGHT"], :3]
+    lc = fr[L["FR_LIGHT_COLOR"]]
+    for ob in np.unique(o):
+        sel = o == ob
+        m, inv = _obj_rows(fr, int(ob))
+        pw = p_obj[sel] @ m[:, :3].T + m[:, 3]
+        nw = normal[sel] @ inv[:, :3]  # Σ_r n_r inv[r]: the inverse transpose (frame.cl normal_to_world)
+        nw = nw / np.maximum(np.linalg.norm(nw, axis=1, keepdims=True), 1e-30)  # 0: a buffer that failed
+        flip = np.where(np.sum((n_geo[sel] @ inv[:, :3]) * (eye - pw), axis=1) < 0, -1.0, 1.0)
+        nw = nw * flip[:, None]
+        length = np.minimum(np.linalg.norm(normal[sel], axis=1), 1.0)
+        s0 = float(shininess[ob])
+        s = s0 * length / np.maximum(length + s0 * (1 - length), 1e-6)
+        mat = dict(albedo=albedo[sel], ks=ks[sel] * (1 + s) / (1 + s0), shininess=s)
+        out[sel] = lighting(mat, nw, pw, eye, light, lc[:3], lc[3])
+    return out
 
 
 # }}}
@@ -387,7 +429,8 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
     hit_c = oc >= 0
     ys, xs = np.divmod(np.arange(n), width)
     xc = np.stack([xs + 0.5, ys + 0.5], axis=1)
-    planes = np.asarray(state.buffers).reshape(K, n, 4).astype(np.float64)
+    planes = np.asarray(state.buffers).reshape(-1, n, 4).astype(np.float64)
+    second = (lambda k: planes[K + k]) if prm.relight else (lambda k: None)
 
     # eq. 15: one radius per buffer, from the Jacobian at the pixel center (½ where it misses).
     radius = np.full((n, K), 0.5)
@@ -407,17 +450,20 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
     n_uncertain = hit_c & ((border < EPS_POS) | (np.minimum(frac, 1 - frac) < EPS_POS).any(axis=1))
 
     # Step 2: b~(x_q) from every written buffer, radius r_k (eq. 16).
-    b_num, b_w = np.zeros((n, 3)), np.zeros(n)
+    b_num, b_w, b2_num = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 4))
     step2 = []
     for k in range(K):
         if not state.has_buffer & (1 << k):
             continue
         rp = reproject_into_buffer(planes[k], inp.frame_tau[k], k, oq, pq[:, :3], radius[:, k], prm.depth_tol,
-                                   width, height)
+                                   width, height, second(k))
         b_num += rp.value[:, :3]
         b_w += rp.w
+        if prm.relight:
+            b2_num += rp.value2
         step2.append(rp)
     b_tilde = np.where(b_w[:, None] > 0, b_num / np.where(b_w > 0, b_w, 1.0)[:, None], 0.0)
+    b_tilde2 = np.where(b_w[:, None] > 0, b2_num / np.where(b_w > 0, b_w, 1.0)[:, None], 0.0)
     # b~ is uncertain where a buffer whose test is uncertain holds a share of its weight, or
     # where its total weight is tiny and any buffer could pass.
     w_tot = sum((rp.w_all for rp in step2), np.zeros(n))
@@ -436,8 +482,15 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
             fail |= np.where(hit_c, 1 << k, 0).astype(np.uint8)
             continue
         rp = reproject_into_buffer(planes[k], inp.frame_tau[k], k, oc, pc[:, :3], 2.0 * radius[:, k], prm.depth_tol,
-                                   width, height)
-        f_num += rp.value[:, :3]
+                                   width, height, second(k))
+        if prm.relight:  # w_k L_t(b_k(.)): each buffer's static layer lit at frame t
+            ok = rp.ok
+            wk = np.where(ok, rp.w, 1.0)[:, None]
+            a, b = rp.value / wk, rp.value2 / wk
+            lit = relight(a[:, :3], b[:, :3], b[:, 3], inp.frame_now, oc, pc[:, :3], nc[:, :3], inp.shininess)
+            f_num += np.where(ok[:, None], rp.w[:, None] * lit, 0.0)
+        else:
+            f_num += rp.value[:, :3]
         f_w += rp.w
         fail |= np.where(hit_c & ~rp.ok, 1 << k, 0).astype(np.uint8)
         f_uncertain |= rp.uncertain
@@ -445,7 +498,7 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
     # N belongs to the surface only if some buffer reprojects the pixel center (else: an occluder's).
     n_fetch = np.where(hit_c & (fail == 0xF), 0.0, n_fetch)
     return dict(radius=radius, velocity=velocity, n_fetch=n_fetch, n_uncertain=n_uncertain,
-                b_tilde=np.concatenate([b_tilde, b_w[:, None]], axis=1), b_uncertain=b_uncertain,
+                b_tilde=np.concatenate([b_tilde, b_w[:, None]], axis=1), b_tilde2=b_tilde2, b_uncertain=b_uncertain,
                 f_tilde=np.concatenate([f_num, f_w[:, None]], axis=1), f_uncertain=f_uncertain, fail=fail)
 
 
@@ -575,9 +628,15 @@ def amortized_frame(inp: Inputs, state: State, prm: Params, width: int, height: 
 
     eps_used = eps_hat if eps_for_alpha is None or not prm.dynamic else np.asarray(eps_for_alpha, np.float64)
     rate, alpha, rate_base = alpha_rate(b_w, g["n_fetch"], g["velocity"], prm, eps_used)  # eq. 21/26
-    buffers = np.asarray(state.buffers).reshape(K, n, 4).copy()
-    buffers[prm.i] = blend(np.asarray(inp.sample, np.float64), g["b_tilde"], alpha,
-                           np.asarray(inp.n_quad, np.float64)[:, 3])  # eq. 12
+    buffers = np.asarray(state.buffers).reshape(-1, n, 4).copy()
+    depth_q = np.asarray(inp.n_quad, np.float64)[:, 3]
+    if prm.relight:  # eq. 12 on the static layer: albedo (+ depth), then normal + ks
+        st = np.asarray(inp.static, np.float64)
+        buffers[prm.i] = blend(st[:, 0], g["b_tilde"], alpha, depth_q)
+        mix = alpha[:, None] * st[:, 1] + (1.0 - alpha[:, None]) * g["b_tilde2"]
+        buffers[K + prm.i] = mix.astype(np.float16)
+    else:
+        buffers[prm.i] = blend(np.asarray(inp.sample, np.float64), g["b_tilde"], alpha, depth_q)  # eq. 12
     color, evals = output(inp.sample, g["f_tilde"], g["fail"], inp.extra, alpha, prm.adaptive)  # eq. 20
     if prm.adaptive and inp.extra is not None:
         # A buffer never written before starts from its own adaptive sample (rgb + its depth).
@@ -585,7 +644,11 @@ def amortized_frame(inp: Inputs, state: State, prm: Params, width: int, height: 
         for k in range(K):
             if k != prm.i and not state.has_buffer & (1 << k):
                 take = bits[:, k]
-                buffers[k][take] = np.asarray(inp.extra[take, k], np.float64).astype(np.float16)
+                if prm.relight:
+                    buffers[k][take] = np.asarray(inp.extra_static[take, k, 0], np.float64).astype(np.float16)
+                    buffers[K + k][take] = np.asarray(inp.extra_static[take, k, 1], np.float64).astype(np.float16)
+                else:
+                    buffers[k][take] = np.asarray(inp.extra[take, k], np.float64).astype(np.float16)
     n_next, n_raw = update_n(rate, g["n_fetch"])  # eq. 8
 
     # Near-ties, per output (see Result.unsure).

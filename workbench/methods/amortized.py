@@ -19,16 +19,29 @@ Per frame t (i = i(t) from the irregular sequence of §5.2, or round-robin):
 5. pass "update": α = min(1, K·max(1/(N+1), α_τb(v), α_τε)) (eq. 21, 26, 27), the blend into
    b_i (eq. 12), the output (eq. 20) and N (eq. 8).
 
+Changing shading (`shading`). Where a light or the view-dependent shading changes over time the
+default is `relight`: the buffers amortize the static layer (albedo, the bumped object-space
+normal, ks; shaders/shade.cl STATIC_OUT) instead of the lit colour, eq. 12 as for colours, and
+step 3 lights each buffer's reconstruction at frame t (gather.cl relight8, with Toksvig's lobe for
+the shortened mean normal) before the sum of eq. 20. The static layer does not change, so α
+follows eq. 21 alone, there is no lag and no residual, and a light switched on is seen in the
+frame it happens. `paper` keeps the paper's colour buffers with the residual bound of §6 (eq.
+22-27), as Figs. 10 and 12 show it; static scenes use the colour buffers either way (`auto`).
+docs/dynamic-shading.md has the measurements.
+
 State at the paper's precision (§7): 4 half-float RGBA buffers (colour + view depth) = 32 B/px,
-N in two 8-bit ping-pong buffers = 2 B/px, and, only for dynamic shading, the 4 residuals in one
-signed 8-bit RGBA buffer = 4 B/px.
+N in two 8-bit ping-pong buffers = 2 B/px, and, only for dynamic shading with `shading = paper`,
+the 4 residuals in one signed 8-bit RGBA buffer = 4 B/px. Relit: 8 half-float RGBA planes
+(albedo + depth, normal + ks) = 64 B/px, and N: 66 B/px.
 
 | parameter  | default     | meaning                                                           |
 |------------|-------------|-------------------------------------------------------------------|
 | tau_b      | 0.2         | blur threshold on σ² + μ² of the sample distribution, px² (§5.2)  |
 | tau_e      | 0.02        | residual threshold (§6.2), in colour units                        |
 | order      | irregular   | update sequence: `irregular` (§5.2) or `round_robin`              |
-| residual   | auto        | `auto`: only if shading changes (§6); `on` / `off` to force       |
+| shading    | auto        | `relight` (static layer amortized, lit every frame), `paper`      |
+|            |             | (colour buffers, §6 residual); `auto`: relight if shading changes |
+| residual   | auto        | `paper` only: `auto`: only if shading changes (§6); `on` / `off`  |
 | adaptive   | on          | adaptive evaluation on failed reprojection (§5.3): `on` / `off`   |
 | depth_tol  | 0.01        | relative depth tolerance of the reprojection test                 |
 | points     | derived     | surfaces at x_c, x_q: `derived` (tangent plane) or `cast` (rays)   |
@@ -52,7 +65,10 @@ class AmortizedSupersampling(Method):
         "tau_b": Param(0.2, "blur threshold on sigma^2 + mu^2 (px^2), §5.2", lo=0.0, hi=10.0),
         "tau_e": Param(0.02, "residual threshold, §6.2", lo=0.0, hi=1.0),
         "order": Param("irregular", "update sequence", choices=("irregular", "round_robin")),
-        "residual": Param("auto", "residual buffers (§6)", choices=("auto", "on", "off")),
+        "shading": Param("auto", "changing shading: relight the amortized static layer every frame, or the "
+                                 "paper's colour buffers with the residual (§6); auto: relight where shading "
+                                 "changes", choices=("auto", "relight", "paper")),
+        "residual": Param("auto", "residual buffers (§6), with shading = paper", choices=("auto", "on", "off")),
         "adaptive": Param("on", "adaptive evaluation (§5.3)", choices=("on", "off")),
         "depth_tol": Param(0.01, "relative depth tolerance", lo=0.0, hi=1.0),
         "points": Param("derived", "surfaces at x_c, x_q: sample's tangent plane (1 ray/px) or cast (3)",
@@ -62,14 +78,27 @@ class AmortizedSupersampling(Method):
     _table = None
 
     @property
+    def relight(self) -> bool:
+        """The static layer is amortized and lit every frame (no lag: §6's first option, with the
+        lighting applied to each buffer's reconstruction, not at native resolution)."""
+        mode = self.params["shading"]
+        return self.r.scene.dynamic_shading if mode == "auto" else mode == "relight"
+
+    @property
     def dynamic(self) -> bool:
+        """The paper's residual buffers (§6) are kept."""
+        if self.relight:
+            return False
         mode = self.params["residual"]
         return self.r.scene.dynamic_shading if mode == "auto" else mode == "on"
 
     def reset(self) -> None:
         g, n = self.r.gpu, self.r.width * self.r.height
-        self.buffers = g.zeros((K * n * 4,), np.float16)  # b_0..b_3 planes: rgb + depth_view
+        # b_0..b_3 planes: rgb + depth_view; relit: albedo + depth_view, then 4 planes of normal + ks
+        self.buffers = g.zeros(((2 * K if self.relight else K) * n * 4,), np.float16)
         self.n_buf = [g.zeros((n,), np.uint8), g.zeros((n,), np.uint8)]  # N ping-pong
+        self.static = g.empty((2 * n, 4) if self.relight else (1, 4), np.float32)  # the sample's static layer
+        self.b_tilde2 = g.empty((n, 4) if self.relight else (1, 4), np.float32)  # b~'s normal + ks
         self.ring = g.zeros((n, 4), np.int8) if self.dynamic else g.zeros((1, 4), np.int8)
         self.eps_hat = g.zeros((n,), np.float32) if self.dynamic else g.zeros((1,), np.float32)
         # Per-frame scratch (not state: nothing in it survives to the next frame).
@@ -113,6 +142,8 @@ class AmortizedSupersampling(Method):
             d["DYNAMIC"] = 1
         if self.params["points"] == "derived":
             d["DERIVED"] = 1
+        if self.relight:
+            d["RELIGHT"] = 1
         return d
 
     def _render(self, t: int):
@@ -120,7 +151,8 @@ class AmortizedSupersampling(Method):
         h, w = r.height, r.width
         i = update_index(t, self.params["order"])
         # Step 1: the jitter g is drawn on the device with the rays (pass "rays", shaders/rays.cl).
-        surf_s, sample = r.sample_jittered(t, rng.philox_key(self.seed, "amortized"), SIGMA_JITTER, quad=i)
+        surf_s, sample = r.sample_jittered(t, rng.philox_key(self.seed, "amortized"), SIGMA_JITTER, quad=i,
+                                           static=self.static if self.relight else None)
         if self.params["points"] == "cast":
             centers = r.pixel_centers()
             surf_c, surf_q = r.cast(t, centers), r.cast(t, centers + PHI[i].astype(np.float32))
@@ -141,10 +173,11 @@ class AmortizedSupersampling(Method):
         k_gather = g.kernel("amortized/gather.cl", "gather", defines)
         g.run("gather", k_gather, (-(-w // 8), h), surf_c.p_obj, surf_c.n_obj, surf_q.p_obj, surf_q.n_obj, sample, frames,
               lanes, self.buffers, n_prev, np.int32(w), np.int32(h), np.int32(i), np.float32(self.params["depth_tol"]),
-              np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail, self.aux, self.ring, np.int32(t % K))
+              np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail, self.aux, self.ring, np.int32(t % K),
+              *((r.d_shininess, self.b_tilde2) if self.relight else ()))
 
         # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
-        extra, extra_base = self._adaptive_samples(t)
+        extra, extra_base, extra_static = self._adaptive_samples(t)
 
         if self.dynamic:
             g.run("residual", g.kernel("amortized/residual.cl", "residual_min"), (w * h,), self.ring, self.e_min)
@@ -154,7 +187,8 @@ class AmortizedSupersampling(Method):
         k_update = g.kernel("amortized/update.cl", "update", defines)
         g.run("update", k_update, (-(-w // 8), h), sample, self.b_tilde, self.f_tilde, self.fail, self.aux,
               extra, extra_base, sl, np.int32(n_v), self.eps_hat, np.float32(self.params["tau_e"]), np.int32(w),
-              np.int32(h), np.int32(i), np.int32(has_buffer), self.buffers, n_next, self.color, self.alpha, self.evals)
+              np.int32(h), np.int32(i), np.int32(has_buffer), self.buffers, n_next, self.color, self.alpha, self.evals,
+              *((self.static, self.b_tilde2, extra_static) if self.relight else ()))
         self.n_buf.reverse()
         self.tau[i] = t
         if self.params["adaptive"] == "on":
@@ -192,8 +226,9 @@ class AmortizedSupersampling(Method):
         pixel), the host reads only the row counts, and pass "rays" casts them."""
         r, g = self.r, self.r.gpu
         w, h = r.width, r.height
+        none = g.zeros((1, 4), np.float32)
         if self.params["adaptive"] != "on":
-            return g.zeros((1, 4), np.float32), self.no_extra
+            return none, self.no_extra, none
         g.run_1d("adaptive", g.kernel("amortized/adaptive.cl", "adaptive_count"), h, self.fail, np.int32(w),
                  self.row_count)
         counts = self.row_count.get()
@@ -202,7 +237,8 @@ class AmortizedSupersampling(Method):
         g.run_1d("adaptive", g.kernel("amortized/adaptive.cl", "adaptive_compact"), h, self.fail,
                  g.upload(starts.astype(np.int32)), np.int32(w), self.extra_base, self.items)
         if total == 0:
-            return g.zeros((1, 4), np.float32), self.extra_base
+            return none, self.extra_base, none
+        static = g.empty((2 * total, 4), np.float32) if self.relight else None
         _, extra = r.sample_jittered(t, rng.philox_key(self.seed, "amortized-extra"), SIGMA_JITTER,
-                                     items=self.items[:total])
-        return extra, self.extra_base
+                                     items=self.items[:total], static=static)
+        return extra, self.extra_base, static if static is not None else none
