@@ -78,6 +78,7 @@ class Renderer:
         self.d_tri_offset = g.to_device(np.asarray(offsets, np.int32))
         self.d_material = g.to_device(np.asarray([MATERIALS[o.material].id for o in scene.objects], np.int32))
         self.d_params = g.to_device(np.concatenate([o.params for o in scene.objects]).astype(np.float32))
+        self.d_shininess = g.to_device(np.asarray([MATERIALS[o.material].shininess for o in scene.objects], np.float32))
         self.k_surface = g.kernel("surface.cl", "surface", self.defines)
         self.k_shade = g.kernel("shade.cl", "shade", self.defines)
         self.k_rays = g.kernel("rays.cl", "rays", self.defines)
@@ -204,13 +205,21 @@ class Renderer:
         self._in_flight.append((ev, (hit, hits, inputs)))
         return Surface(p_obj, n_obj, n)
 
-    def shade(self, t: int, surf: Surface, out: cla.Array | None = None) -> cla.Array:
-        """Evaluate the procedural shader at every sample of surf (float4 rgb + depth_view)."""
+    def shade(self, t: int, surf: Surface, out: cla.Array | None = None,
+              static: cla.Array | None = None) -> cla.Array:
+        """Evaluate the procedural shader at every sample of surf (float4 rgb + depth_view). With
+        `static` ((2n, 4) float32), also its static layer there (shade.cl STATIC_OUT: albedo and
+        depth_view, bumped object-space normal and ks), from the same evaluation."""
         g = self.gpu
         if out is None:
             out = g.empty((surf.n, 4), np.float32)
-        g.run_1d("shade", self.k_shade, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
-              self.d_params, out, per_item=8)
+        if static is None:
+            g.run_1d("shade", self.k_shade, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
+                     self.d_params, out, per_item=8)
+        else:
+            k = g.kernel("shade.cl", "shade", dict(self.defines, STATIC_OUT=1))
+            g.run_1d("shade", k, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
+                     self.d_params, out, static, per_item=8)
         self.shader_evals += surf.n
         return out
 
@@ -219,9 +228,9 @@ class Renderer:
         return surf, self.shade(t, surf)
 
     def sample_jittered(self, t: int, key: tuple[int, int], sigma: float, quad: int | None = None,
-                        items: cla.Array | None = None) -> tuple[Surface, cla.Array]:
+                        items: cla.Array | None = None, static: cla.Array | None = None) -> tuple[Surface, cla.Array]:
         surf = self.cast_jittered(t, key, sigma, quad, items)
-        return surf, self.shade(t, surf)
+        return surf, self.shade(t, surf, static=static)
 
     def take_counts(self) -> tuple[int, int]:
         """(rays cast, shader evaluations) since the last call."""
