@@ -12,6 +12,7 @@ import pytest
 from conftest import REPO
 
 from workbench.cli import main
+from workbench.methods import METHODS
 
 SCENE = """\
 [scene]
@@ -129,9 +130,112 @@ CASES = {
                    ["'--device'", "no-such-device"]),
 }
 
+# Non-finite and out-of-range numbers (issue 16): in a method's parameters (of any known method,
+# run or not), a scene, a session, a mesh file or the command line.
+PARAMS_SESSION = '[session]\nversion = 1\nscene = "scene.toml"\nsize = [16, 12]\nframes = 1\nmethods = {methods}\n' \
+                 "gt_samples = 4\n{extra}\n"
+
+
+def params_case(table: str, line: str, methods: str = '["noaa"]') -> tuple:
+    field = f"'params.{table}.{line.split(' = ')[0]}'"
+    return ({"scene.toml": scene_text(), "session.toml": PARAMS_SESSION.format(
+        methods=methods, extra=f"[params.{table}]\n{line}")}, "session.toml", [], ["session.toml", field])
+
+
+def session_case(line: str, field: str) -> tuple:
+    """The session above with `line` in place of its own setting of that key."""
+    key = line.split(" = ")[0]
+    kept = [x for x in PARAMS_SESSION.format(methods='["noaa"]', extra="").splitlines() if not x.startswith(key + " ")]
+    return ({"scene.toml": scene_text(), "session.toml": "\n".join(kept + [line]) + "\n"}, "session.toml", [],
+            ["session.toml", f"'{field}'"])
+
+
+# A parameter with choices (of whichever method has one), given a number.
+CHOICE = next((k, n) for k, cls in sorted(METHODS.items()) for n, p in cls.PARAMS.items() if p.choices)
+
+
+def mesh_case(name: str, text: str, *must: str) -> tuple:
+    return ({"scene.toml": scene_text(mesh=name), name: text}, "scene.toml", [],
+            ["scene.toml", "'objects[0].mesh'", name, *must])
+
+
+QUAD_OBJ = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
+PLY_HEAD = ("ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+            "element face {n}\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n")
+NUMBER_CASES = {
+    "param_nan_amortized": params_case("amortized", "tau_b = nan", '["noaa", "amortized"]'),
+    "param_nan_jittered": params_case("jittered", "alpha = nan", '["noaa", "jittered"]'),
+    "param_inf_taa_unlisted": params_case("taa", "gamma = inf"),
+    "param_nan_unlisted": params_case("jittered", "depth_tol = -nan"),
+    "param_range_unlisted": params_case("amortized", "tau_e = 2.5"),
+    "param_int_fraction": params_case("taa", "halton_period = 8.5"),
+    "param_int_inf": params_case("taa", "halton_period = inf"),
+    "param_int_huge": params_case("taa", "halton_period = 9223372036854775807"),
+    "param_bool": params_case("jittered", "alpha = true"),
+    "param_choice_number": params_case(CHOICE[0], f"{CHOICE[1]} = nan"),
+    "param_fixed_by_name": params_case("ss4", "n = 3"),
+    "param_stratified_nan": params_case("ss2", "n = nan"),
+    "params_json_nan": ({"scene.toml": scene_text(),
+                         "session.json": '{"session": {"version": 1, "scene": "scene.toml", "methods": ["noaa"]},'
+                                         ' "params": {"jittered": {"alpha": NaN}}}'},
+                        "session.json", [], ["session.json", "'params.jittered.alpha'", "finite"]),
+    "params_json_huge": ({"scene.toml": scene_text(),
+                          "session.json": '{"session": {"version": 1, "scene": "scene.toml", "methods": ["noaa"]},'
+                                          ' "params": {"taa": {"gamma": 1' + "0" * 400 + '}}}'},
+                         "session.json", [], ["session.json", "'params.taa.gamma'", "finite"]),
+    "session_frames_inf": session_case("frames = inf", "session.frames"),
+    "session_frames_too_many": session_case("frames = 100001", "session.frames"),
+    "session_size_nan": session_case("size = [nan, 12]", "session.size"),
+    "session_seed_negative": session_case("seed = -1", "session.seed"),
+    "session_start_far": session_case("start = 4000000000", "session.start"),
+    "session_gt_samples_nan": session_case("gt_samples = nan", "session.gt_samples"),
+    "scene_fov_nan": ({"scene.toml": scene_text(fov_y="nan")}, "scene.toml", [], ["scene.toml", "'camera.fov_y'"]),
+    "scene_translate_inf": ({"scene.toml": scene_text(object_extra="translate = [inf, 0, 0]")}, "scene.toml", [],
+                            ["scene.toml", "'objects[0].translate'", "finite"]),
+    "scene_material_nan": ({"scene.toml": scene_text(object_extra="params = { scale = nan }")}, "scene.toml", [],
+                           ["scene.toml", "'objects[0].params.scale'", "finite"]),
+    "scene_size_huge": ({"scene.toml": scene_text().replace("size = [16, 12]", "size = [1e300, 12]")}, "scene.toml",
+                        [], ["scene.toml", "'objects[0].size'"]),
+    "scene_ambient_nan": ({"scene.toml": scene_text(scene_extra="ambient = nan")}, "scene.toml", [],
+                          ["scene.toml", "'scene.ambient'"]),
+    "scene_motion_nan": ({"scene.toml": scene_text(camera_extra='motion = { type = "pan", velocity = [nan, 0, 0] }')},
+                         "scene.toml", [], ["scene.toml", "'camera.motion.velocity'"]),
+    "scene_light_overflows": ({"scene.toml": scene_text() + 'motion = { type = "translate", velocity = [1e307, 0, 0] }'
+                                                            '\n'}, "scene.toml", ["--frames", "3"],
+                              ["scene.toml", "'lights[0].position'"]),
+    "mesh_nan_vertex": mesh_case("nan.obj", QUAD_OBJ.replace("v 1 1 0", "v nan 1 0") + "f 1 2 3 4\n", "non-finite"),
+    "mesh_huge_vertex": mesh_case("huge.obj", QUAD_OBJ.replace("v 1 1 0", "v 1e30 1 0") + "f 1 2 3 4\n", "reach"),
+    "mesh_face_two_vertices": mesh_case("two.obj", QUAD_OBJ + "f 1 2 3 4\nf 1 2\n", "face 2 has 2 vertices"),
+    "mesh_polygon_lost": mesh_case("star.obj", "v 1 0 0\nv -0.809 0.588 0\nv 0.309 -0.951 0\nv 0.309 0.951 0\n"
+                                   "v -0.809 -0.588 0\nf 1 2 3 4 5\n", "1 of the 3 triangles its 1 face make"),
+    "mesh_ply_polygon": mesh_case("bad.ply", PLY_HEAD.format(n=2) + "4 0 1 2 3\n4 0 1 1 2\n",
+                                  "none of its 2 faces could be read"),
+    "mesh_ply_index": mesh_case("index.ply", PLY_HEAD.format(n=1) + "4 0 1 2 9\n", "refers to vertex 9"),
+    "mesh_ply_short": mesh_case("short.ply", PLY_HEAD.format(n=3) + "4 0 1 2 3\n", "declares 3 faces but holds 1"),
+    "mesh_folder": ({"scene.toml": scene_text(mesh="dir.obj"), "dir.obj/keep": ""}, "scene.toml", [],
+                    ["scene.toml", "'objects[0].mesh'", "is a folder"]),
+    "cli_frames_nan": ({"scene.toml": scene_text()}, "scene.toml", ["--frames", "nan"], ["--frames", "'nan'"]),
+    "cli_frames_too_many": ({"scene.toml": scene_text()}, "scene.toml", ["--frames", "100001"], ["'--frames'"]),
+    "cli_frames_huge": ({"scene.toml": scene_text()}, "scene.toml", ["--frames", "9" * 40], ["'--frames'"]),
+    "cli_gt_samples": ({"scene.toml": scene_text()}, "scene.toml", ["--gt-samples", "70000"], ["'--gt-samples'"]),
+    "cli_gt_samples_inf": ({"scene.toml": scene_text()}, "scene.toml", ["--gt-samples", "inf"], ["--gt-samples"]),
+    "cli_quality_start": ({"scene.toml": scene_text()}, "scene.toml", ["--quality-start", "-1"],
+                          ["'--quality-start'"]),
+    "cli_quality_every": ({"scene.toml": scene_text()}, "scene.toml", ["--quality-every", "0"],
+                          ["'--quality-every'"]),
+    "cli_size_nan": ({"scene.toml": scene_text()}, "scene.toml", ["--size", "nanx12"], ["'--size'", "nanx12"]),
+    "cli_size_float": ({"scene.toml": scene_text()}, "scene.toml", ["--size", "1e3x12"], ["'--size'"]),
+    "cli_size_negative": ({"scene.toml": scene_text()}, "scene.toml", ["--size=-16x12"], ["'--size'", "-16x12"]),
+    "cli_size_dash": ({"scene.toml": scene_text()}, "scene.toml", ["--size", "-16x12"], ["--size"]),
+}
+
+
+CASES.update(NUMBER_CASES)
+
 
 def write_files(folder: Path, files: dict[str, str]) -> None:
     for name, text in files.items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
         (folder / name).write_text(text)
 
 
@@ -230,7 +334,7 @@ WORKBENCH = Path(sys.executable).parent / "workbench"
 
 
 @pytest.mark.skipif(not WORKBENCH.exists(), reason="the workbench command is not installed beside this Python")
-@pytest.mark.parametrize("case", ["toml_syntax", "missing_mesh", "bad_method"])
+@pytest.mark.parametrize("case", ["toml_syntax", "missing_mesh", "bad_method", "param_nan_amortized", "mesh_ply_polygon"])
 def test_bad_input_subprocess(tmp_path, case):
     """The installed `workbench` command: exit code 2, a single stderr line, no traceback, no --out folder."""
     files, target, args, must = CASES[case]
@@ -240,4 +344,5 @@ def test_bad_input_subprocess(tmp_path, case):
                           capture_output=True, text=True, timeout=120, cwd=REPO)
     assert proc.returncode == 2, proc.stderr
     check_one_line(proc.stderr, must)
+    assert proc.stdout == ""  # nor anything from the libraries (Open3D's reader warnings print on their own)
     assert not out.exists()

@@ -9,6 +9,13 @@ from pathlib import Path
 from workbench.errors import WorkbenchError
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's own errors (an option that is not a number, a missing argument) as one line, exit 2."""
+
+    def error(self, message: str):  # noqa: ANN201 (argparse's signature)
+        self.exit(2, f"workbench: error: {message} (see {self.prog} --help)\n")
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = text.lower().split("x")
@@ -29,10 +36,7 @@ def _apply_overrides(s, args: argparse.Namespace) -> None:
                       ("quality_start", "quality_start")):
         v = getattr(args, opt, None)
         if v is not None:
-            lo = 0 if opt == "quality_start" else 1
-            if v < lo:
-                raise WorkbenchError(f"must be at least {lo}", field="--" + opt.replace("_", "-"))
-            setattr(s, attr, v)
+            setattr(s, attr, sessions.check_setting(opt, v, field="--" + opt.replace("_", "-")))
     if args.methods:
         s.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
         sessions.check_methods(s.methods, s.params, None, "--methods")
@@ -138,8 +142,10 @@ def cmd_stability(args: argparse.Namespace) -> int:
 
         check_size(*size, field="--size")
     for opt in ("frames", "gt_samples"):
-        if getattr(args, opt) is not None and getattr(args, opt) < 1:
-            raise WorkbenchError("must be at least 1", field="--" + opt.replace("_", "-"))
+        if getattr(args, opt) is not None:
+            from workbench.session import check_setting
+
+            check_setting(opt, getattr(args, opt), field="--" + opt.replace("_", "-"))
     if args.debug:
         from gpu import guard
 
@@ -159,8 +165,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise WorkbenchError("exists and is not a folder", field="--out")
-    if args.repeats < 1:
-        raise WorkbenchError("must be at least 1", field="--repeats")
+    if not 1 <= args.repeats <= 100:
+        raise WorkbenchError(f"must be at least 1 and at most 100, got {args.repeats}", field="--repeats")
     items = []
     for target in args.sessions or [str(p) for p in DEFAULT_SESSIONS]:
         s = sessions.load(target)
@@ -251,6 +257,8 @@ def cmd_gui(args: argparse.Namespace) -> int:
         print(f"wrote {args.screenshot}")
         return 0
     _need_display()
+    if args.measure_fps is not None and not 1 <= args.measure_fps <= 100_000:
+        raise WorkbenchError(f"must be at least 1 and at most 100000, got {args.measure_fps}", field="--measure-fps")
     if args.measure_fps:
         from workbench.gui.window import measure_fps
 
@@ -267,6 +275,8 @@ def cmd_gui(args: argparse.Namespace) -> int:
 def cmd_precompute_alpha(args: argparse.Namespace) -> int:
     from workbench import alpha_table
 
+    if not 2 <= args.size <= 1024:
+        raise WorkbenchError(f"must be at least 2 and at most 1024, got {args.size}", field="--size")
     alpha_table.precompute(Path(args.out) if args.out else None, n_v=args.size, n_tau=args.size)
     return 0
 
@@ -277,6 +287,10 @@ def cmd_figures(args: argparse.Namespace) -> int:
 
     only = figures.parse_only(args.only)
     size = _size(args.size) if args.size else None
+    if size:
+        from workbench.render import check_size
+
+        check_size(*size, field="--size")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise WorkbenchError("exists and is not a folder", field="--out")
@@ -287,7 +301,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="workbench", description="Amortized supersampling workbench")
+    ap = _Parser(prog="workbench", description="Amortized supersampling workbench")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="render a session or scene headless with every method and report")
     r.add_argument("target", help="session or scene file (.toml or .json)")
@@ -380,7 +394,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
-    args = ap.parse_args(argv)
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as exc:  # --help (0), or argparse's one-line error (2): an exit code, as for every error
+        return exc.code if isinstance(exc.code, int) else 2
     try:
         return args.func(args)
     except WorkbenchError as exc:

@@ -36,6 +36,24 @@ from workbench.scene import Scene
 from workbench.schema import Table, read_table
 
 SESSION_VERSION = 1
+# The integer settings of [session], and the command-line options over them: (lowest, highest).
+# The highest frame index, start + frames, stays below 2^31 (the device's counters are 32-bit).
+LIMITS: dict[str, tuple[int, int | None]] = {
+    "frames": (1, 100_000), "start": (0, 1_000_000_000), "seed": (0, 2 ** 64 - 1), "quality_every": (1, None),
+    "quality_start": (0, None), "gt_samples": (1, 65536),
+}
+
+
+def check_setting(name: str, value: object, file: object = None, field: str | None = None) -> int:
+    """One integer setting (LIMITS) from a session file or the command line: a one-line error outside its range."""
+    lo, hi = LIMITS[name]
+    field = field or f"session.{name}"
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise WorkbenchError(f"must be an integer, got {type(value).__name__}", file=file, field=field)
+    if value < lo or (hi is not None and value > hi):
+        raise WorkbenchError(f"must be at least {lo}" + ("" if hi is None else f" and at most {hi}") +
+                             f", got {value if abs(value) < 10 ** 30 else f'{value:.3g}'}", file=file, field=field)
+    return value
 
 
 @dataclass
@@ -99,9 +117,13 @@ def check_methods(keys: list[str], params: dict[str, dict[str, Any]], file: obje
         raise WorkbenchError("needs at least one method", file=file, field=field_name)
     for k in keys:
         method_class(k, file=file, field=field_name)
-    for k in set(keys) | set(params):  # parameters of unlisted methods are checked too
-        cls, _ = method_class(k, file=file, field=field_name if k in keys else f"params.{k}")
-        cls.check_params(params.get(k, {}), file=file, prefix=f"params.{k}.")
+    for k in sorted(set(keys) | set(params)):  # parameters of unlisted methods are checked too
+        cls, fixed = method_class(k, file=file, field=field_name if k in keys else f"params.{k}")
+        given = params.get(k, {})
+        clash = sorted(set(given) & set(fixed))  # [params.ss4] n = 3 would be silently overridden
+        if clash:
+            raise WorkbenchError(f"is set by the method's name '{k}'", file=file, field=f"params.{k}.{clash[0]}")
+        cls.check_params(given, file=file, prefix=f"params.{k}.")
 
 
 def load(path: str | Path) -> Session:
@@ -143,17 +165,21 @@ def load(path: str | Path) -> Session:
             raise WorkbenchError("must be a table", file=p, field=f"params.{k}")
         params[k] = dict(v)
     check_methods(methods, params, p, "session.methods")
+
+    def setting(name: str, default: int | None) -> int:
+        return check_setting(name, s.data.get(name, default), file=p)
+
     return Session(
         scene=scene,
         size=size,
-        start=s.int("start", default=0, lo=0),
-        frames=s.int("frames", default=16, lo=1, hi=100_000),
+        start=setting("start", 0),
+        frames=setting("frames", 16),
         methods=methods,
         params=params,
-        seed=s.int("seed", default=0, lo=0),
-        quality_every=s.int("quality_every", default=1, lo=1),
-        quality_start=s.int("quality_start", default=None, lo=0) if s.has("quality_start") else None,
-        gt_samples=s.int("gt_samples", default=256, lo=1, hi=65536),
+        seed=setting("seed", 0),
+        quality_every=setting("quality_every", 1),
+        quality_start=setting("quality_start", None) if s.has("quality_start") else None,
+        gt_samples=setting("gt_samples", 256),
         source=p,
         scene_path=scene_path,
         camera=dict(cam.data) if cam is not None else None,

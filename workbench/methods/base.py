@@ -7,6 +7,7 @@ method's extra maps (eval count, N, alpha, residual, fail mask) travel by name i
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -39,6 +40,25 @@ class Param:
     choices: tuple[str, ...] | None = None
 
 
+def _check_number(v: Any, spec: Param, file: object, field_name: str) -> int | float:
+    """A numeric parameter: a finite number (an integer where the default is one) within [lo, hi].
+    NaN and the infinities are refused first: every comparison with NaN is False."""
+    whole = isinstance(spec.default, int)
+    if isinstance(v, bool) or not isinstance(v, int if whole else (int, float)):
+        what = "an integer" if whole else "a number"
+        raise WorkbenchError(f"must be {what}, got {type(v).__name__}", file=file, field=field_name)
+    try:
+        x = float(v)
+    except OverflowError:  # a JSON integer beyond float range
+        x = math.inf
+    if not math.isfinite(x):
+        raise WorkbenchError(f"must be finite, got {v!r}" if isinstance(v, float) else "must be finite",
+                             file=file, field=field_name)
+    if (spec.lo is not None and v < spec.lo) or (spec.hi is not None and v > spec.hi):
+        raise WorkbenchError(f"must lie in [{spec.lo}, {spec.hi}], got {v:g}", file=file, field=field_name)
+    return int(v) if whole else float(v)
+
+
 class Method(ABC):
     """Base of all methods. Subclasses set `key`, `PARAMS` and implement `_render`."""
 
@@ -67,12 +87,7 @@ class Method(ABC):
                 if v not in spec.choices:
                     raise WorkbenchError(f"must be one of {', '.join(spec.choices)}", file=file, field=f"{prefix}{name}")
             elif isinstance(spec.default, (int, float)) and not isinstance(spec.default, bool):
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise WorkbenchError("must be a number", file=file, field=f"{prefix}{name}")
-                if (spec.lo is not None and v < spec.lo) or (spec.hi is not None and v > spec.hi):
-                    raise WorkbenchError(f"must lie in [{spec.lo}, {spec.hi}], got {v}", file=file,
-                                         field=f"{prefix}{name}")
-                v = type(spec.default)(v)
+                v = _check_number(v, spec, file, f"{prefix}{name}")
             out[name] = v
         return out
 
