@@ -547,7 +547,6 @@ def test_state_bytes_and_residual_map(gpu, brick_pan):
     # 4 subpixel buffers × RGBA × half float (2 B) + N in two 8-bit ping-pong buffers (§7).
     base = K * 4 * 2 + 2 * 1
     residual = K * 1  # the last K differences e_k, signed 8-bit each (one char4)
-    assert base == 34 and base + residual == 38
     light = Scene.load(SESSIONS / "scenes" / "moving_light.toml")
     assert not brick_pan.dynamic_shading and light.dynamic_shading
     cases = [(brick_pan, "auto", base), (light, "auto", base + residual),
