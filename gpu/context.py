@@ -1,7 +1,12 @@
 """The one place that creates the OpenCL context and queue, builds programs and times passes.
 
 Device choice: PoCL (the CPU "pthread" device) by default; `WORKBENCH_CL_DEVICE` (or the
-`device` argument) picks another by a case-insensitive substring of "platform: device".
+`device` argument, the commands' `--device`) picks another: the exact name `workbench devices`
+lists ("platform: device"), or any case-insensitive part of it that names one device only.
+A device that is missing, that cannot be opened, on which a kernel does not build or fails at
+run time raises `GpuError`, whose message is one line naming the device. `WORKBENCH_CL_OPTIONS`
+adds build options to every program (e.g. -cl-unsafe-math-optimizations: the same device then
+rounds as another compiler would; `device_name` carries them, so recordings tell them apart).
 Programs are built from shaders/ with `-I shaders/` so kernels include shared helpers, and are
 cached per (file, defines) for the life of the process (PoCL keeps its own binary cache on disk).
 Every launch goes through `GpuContext.run`, which records an OpenCL profiling event under a pass
@@ -11,6 +16,7 @@ name; `PassTimer` turns those into milliseconds per pass.
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,23 +32,101 @@ LOCAL_1D = 64  # work-group size of every 1-D pass
 
 
 class GpuError(RuntimeError):
-    """An OpenCL problem a user can act on (no device, a kernel that does not build)."""
+    """An OpenCL problem a user can act on (no device, a kernel that does not build, a device that
+    fails at run time). `str()` is one line naming the device; `log` holds a build log, if any."""
+
+    def __init__(self, message: str, log: str = "") -> None:
+        super().__init__(message)
+        self.log = log
+
+
+ENV = "WORKBENCH_CL_DEVICE"
+OPTIONS_ENV = "WORKBENCH_CL_OPTIONS"
+_TYPES = (("CPU", cl.device_type.CPU), ("GPU", cl.device_type.GPU), ("accelerator", cl.device_type.ACCELERATOR),
+          ("custom", getattr(cl.device_type, "CUSTOM", 0)))
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """One OpenCL device as `workbench devices` lists it; `spec` is what --device takes."""
+
+    spec: str  # "platform: device", with " #k" appended for the k-th of several devices of that name
+    platform: str
+    name: str
+    type: str  # CPU, GPU, accelerator, custom
+    compute_units: int
+    global_mem_bytes: int
+    version: str  # the device's OpenCL version string
+    device: cl.Device = field(compare=False, repr=False)
+
+
+def _device_type(d: cl.Device) -> str:
+    return "/".join(n for n, bit in _TYPES if bit and d.type & bit) or str(d.type)
+
+
+def devices() -> list[DeviceInfo]:
+    """Every OpenCL device of every platform, in platform order, each with a unique spec."""
+    try:
+        pairs = [(p, d) for p in cl.get_platforms() for d in p.get_devices()]
+    except cl.Error as exc:  # no ICD loader platform at all: LogicError PLATFORM_NOT_FOUND_KHR
+        raise GpuError(f"no OpenCL platform found ({_first_line(exc)}; is pocl-binary-distribution installed?)") \
+            from None
+    names = [f"{p.name.strip()}: {d.name.strip()}" for p, d in pairs]
+    out = []
+    for i, ((p, d), base) in enumerate(zip(pairs, names)):
+        k = names[:i].count(base) + 1
+        spec = base if names.count(base) == 1 else f"{base} #{k}"
+        out.append(DeviceInfo(spec, p.name.strip(), d.name.strip(), _device_type(d), int(d.max_compute_units),
+                              int(d.global_mem_size), d.version.strip(), d))
+    return out
+
+
+def default_device(infos: list[DeviceInfo]) -> DeviceInfo:
+    """PoCL when present (the device CI and the tests run on), else the first device."""
+    for info in infos:
+        if "portable" in info.platform.lower() or "pocl" in info.platform.lower():
+            return info
+    return infos[0]
+
+
+def _pick(spec: str | None) -> DeviceInfo:
+    infos = devices()
+    if not infos:
+        raise GpuError("no OpenCL device found (is pocl-binary-distribution installed?)")
+    if not spec or not spec.strip():
+        return default_device(infos)
+    want = spec.strip().lower()
+    exact = [i for i in infos if i.spec.lower() == want]
+    if exact:
+        return exact[0]
+    hits = [i for i in infos if want in i.spec.lower()]
+    listed = ", ".join(f"'{i.spec}'" for i in (hits or infos))
+    if not hits:
+        raise GpuError(f"no OpenCL device matches '{spec}' (available: {listed}; see `workbench devices`)")
+    if len(hits) > 1:
+        raise GpuError(f"'{spec}' matches {len(hits)} OpenCL devices ({listed}); pass one of them whole")
+    return hits[0]
 
 
 def _pick_device(spec: str | None) -> cl.Device:
-    devices = [(p, d) for p in cl.get_platforms() for d in p.get_devices()]
-    if not devices:
-        raise GpuError("no OpenCL device found (is pocl-binary-distribution installed?)")
-    if not spec:
-        for p, d in devices:  # PoCL by default: the device CI and the tests run on
-            if "portable" in p.name.lower() or "pocl" in p.name.lower():
-                return d
-        return devices[0][1]
-    for p, d in devices:
-        if spec.lower() in f"{p.name}: {d.name}".lower():
-            return d
-    names = ", ".join(f"'{p.name}: {d.name}'" for p, d in devices)
-    raise GpuError(f"no OpenCL device matches '{spec}' (available: {names})")
+    return _pick(spec).device
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def build_error_line(log: str, source_name: str = "") -> str:
+    """The first line of a build log that reports an error (else its first line), with the
+    compiler's temporary file named `source_name`."""
+    every = [ln.strip() for ln in log.splitlines() if ln.strip()]
+    lines = [ln for ln in every if not ln.startswith(("Build on <", "clBuildProgram failed", "(options:",
+                                                       "(source saved"))]
+    line = next((ln for ln in lines if "error" in ln.lower()), lines[0] if lines else every[0] if every else "")
+    if source_name:
+        line = re.sub(r"\S*tempfile_\w+\.cl", source_name, line)
+    return line or "no build log"
 
 
 @dataclass
@@ -72,20 +156,32 @@ class PassTimer:
 class GpuContext:
     """OpenCL context, profiling queue, program cache and kernel launcher."""
 
-    def __init__(self, device: str | None = None) -> None:
-        spec = device if device is not None else os.environ.get("WORKBENCH_CL_DEVICE")
-        self.device = _pick_device(spec)
-        self.ctx = cl.Context([self.device])
-        self.queue = cl.CommandQueue(
-            self.ctx, properties=cl.command_queue_properties.PROFILING_ENABLE
-        )
+    def __init__(self, device: str | None = None, options: str | None = None) -> None:
+        spec = device if device is not None else os.environ.get(ENV)
+        # Extra build options for every program (e.g. -cl-fast-relaxed-math): the same device then
+        # rounds as another would, and reports itself as another (device_name carries them).
+        self.options = (options if options is not None else os.environ.get(OPTIONS_ENV, "")).split()
+        self.info = _pick(spec)
+        self.device = self.info.device
+        try:
+            self.ctx = cl.Context([self.device])
+            self.queue = cl.CommandQueue(
+                self.ctx, properties=cl.command_queue_properties.PROFILING_ENABLE
+            )
+        except cl.Error as exc:
+            raise GpuError(f"OpenCL device '{self.info.spec}' cannot be opened: {_first_line(exc)}") from None
         self._programs: dict[tuple[str, tuple[tuple[str, str], ...]], cl.Program] = {}
         self._kernels: dict[tuple[int, str], cl.Kernel] = {}
         self.timer = PassTimer()
 
     @property
     def device_name(self) -> str:
-        return f"{self.device.platform.name}: {self.device.name}"
+        name = f"{self.device.platform.name}: {self.device.name}"
+        return name + (f" ({' '.join(self.options)})" if self.options else "")
+
+    def failure(self, exc: BaseException) -> GpuError:
+        """A run-time OpenCL error (a launch, an allocation, a read-back) as one line naming the device."""
+        return GpuError(f"OpenCL device '{self.info.spec}' failed: {_first_line(exc)}")
 
     # {{{ programs
 
@@ -98,12 +194,16 @@ class GpuContext:
             source = src_path.read_text()
             opts = [f"-I{SHADER_DIR}"]
             opts += [f"-D{k}={v}" for k, v in key[1]]
+            opts += self.options
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # pyopencl echoes non-empty build logs
                     prg = cl.Program(self.ctx, source).build(options=opts)
-            except cl.RuntimeError as exc:  # the message carries the build log
-                raise GpuError(f"building shaders/{path} failed:\n{exc}") from None
+            except cl.Error as exc:  # the message carries the build log
+                log = str(exc)
+                where = build_error_line(log, f"shaders/{path}").replace(str(SHADER_DIR) + os.sep, "shaders/")
+                raise GpuError(f"OpenCL device '{self.info.spec}': building shaders/{path} failed: {where}",
+                               log=log) from None
             self._programs[key] = prg
         return prg
 
@@ -129,7 +229,10 @@ class GpuContext:
     ) -> cl.Event:
         """Launch a kernel and record its profiling event under `pass_name`."""
         bufs = [a.data if isinstance(a, cla.Array) else a for a in args]
-        ev = kernel(self.queue, global_size, local_size, *bufs)
+        try:
+            ev = kernel(self.queue, global_size, local_size, *bufs)
+        except cl.Error as exc:  # out of resources, a lost device, ...: one line naming the device
+            raise self.failure(exc) from None
         self.timer.add(pass_name, ev)
         if guard.ACTIVE:  # debug runs only (WORKBENCH_DEBUG=1, --debug): NaN/Inf in any written buffer
             guard.check(self.queue, pass_name, kernel, args)
@@ -189,4 +292,20 @@ def default_context() -> GpuContext:
     global _DEFAULT
     if _DEFAULT is None:
         _DEFAULT = GpuContext()
+    return _DEFAULT
+
+
+def use_device(spec: str | None) -> GpuContext:
+    """Open the device `spec` names (None: $WORKBENCH_CL_DEVICE, else the default), with the build
+    options of $WORKBENCH_CL_OPTIONS, now, as the process-wide context every later Renderer uses;
+    raises GpuError before anything renders.
+    A spec given here is also put into $WORKBENCH_CL_DEVICE (as its exact name), so the processes
+    a command starts (the GUI's render processes, a local Dask cluster) open the same device."""
+    global _DEFAULT
+    info = _pick(spec if spec is not None else os.environ.get(ENV))
+    options = os.environ.get(OPTIONS_ENV, "").split()
+    if _DEFAULT is None or _DEFAULT.info.spec != info.spec or _DEFAULT.options != options:
+        _DEFAULT = GpuContext(info.spec)
+    if spec is not None:
+        os.environ[ENV] = info.spec
     return _DEFAULT
