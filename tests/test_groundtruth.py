@@ -123,3 +123,61 @@ def test_cache_round_trip(gt_renderer, workbench_cache):
     path.write_bytes(b"not a numpy file")
     np.testing.assert_array_equal(gt.render(2), img)
     np.testing.assert_array_equal(np.load(path), img)
+
+
+def test_cache_key_covers_the_host_code_and_every_included_kernel():
+    """The key hashes the host code a sample goes through (motion, rays, rng, scene, materials, the build)
+    and the ground-truth kernels with everything they include (followed through #include)."""
+    from gpu.context import SHADER_DIR
+    from workbench import groundtruth as g
+
+    names = {p.name for p in g.HOST_SOURCES}
+    assert {"motion.py", "rng.py", "render.py", "scene.py", "materials.py", "groundtruth.py", "context.py"} <= names
+    assert all(p.exists() for p in g.HOST_SOURCES)
+    kernels = g.kernel_sources()
+    assert {"surface.cl", "shade.cl", "accumulate.cl", "materials.cl", "noise.cl", "common/frame.cl",
+            "common/fastmath.cl"} <= set(kernels)
+    assert not any(k.startswith(("amortized/", "jittered/", "taa/")) for k in kernels), "methods' own passes: no"
+    for k in kernels:  # the closure is complete: nothing a listed file includes is missing
+        for inc in g._INCLUDE.findall((SHADER_DIR / k).read_bytes()):
+            assert inc.decode() in kernels, (k, inc)
+    assert set(g.sample_sources()) == set(g.HOST_SOURCES) | {SHADER_DIR / k for k in kernels}
+
+
+def test_cache_key_changes_with_any_source_byte(tmp_path):
+    """The code digest is a function of the files' contents: the same bytes give the same digest, and one
+    byte changed in any one of them (host code or kernel) gives another."""
+    from workbench import groundtruth as g
+
+    files = g.sample_sources()
+    copies = []
+    for i, f in enumerate(files):
+        c = tmp_path / str(i) / f.name
+        c.parent.mkdir()
+        c.write_bytes(f.read_bytes())
+        copies.append(c)
+    base = g.code_digest(copies)
+    assert base == g.code_digest(), "same names and bytes: the same key"
+    seen = {base}
+    for c in copies:
+        data = c.read_bytes()
+        c.write_bytes(data + b"\n")
+        d = g.code_digest(copies)
+        assert d not in seen, c.name
+        seen.add(d)
+        c.write_bytes(data)
+    assert g.code_digest(copies) == base
+
+
+def test_cache_key_covers_the_scene_normals(gpu):
+    """A mesh whose normals change (same vertices and triangles) gets another cache entry."""
+    from workbench.groundtruth import code_digest, scene_digest
+
+    scene = brick_with_camera(STATIC_CAMERA)
+    r = renderer(scene, GT_SIZE, gpu)
+    path = GroundTruth(r, samples=4).path(0)
+    assert code_digest() in path.name and scene_digest(scene) in path.name
+    before = scene_digest(scene)
+    scene.objects[0].mesh.normals = -scene.objects[0].mesh.normals
+    assert scene_digest(scene) != before
+    assert GroundTruth(renderer(scene, GT_SIZE, gpu), samples=4).path(0) != path

@@ -1,14 +1,21 @@
 """Ground truth: 256 Gaussian-weighted samples per pixel (eq. 2 with sigma_G = 0.4737, §4.1, §7).
 
 Offsets are drawn from the Gaussian itself (importance sampling), so every sample has the same
-weight. Frames are cached on disk by (scene digest, shader sources, frame, resolution, sample
-count, seed) under $WORKBENCH_CACHE (default ~/.cache/amortized-workbench/groundtruth).
+weight. Frames are cached on disk under $WORKBENCH_CACHE (default
+~/.cache/amortized-workbench/groundtruth), keyed by everything that changes a sample: the scene
+(its data, and every object's vertices, triangles and normals), the source of the host code that
+moves, casts and samples it (`HOST_SOURCES`: motion, ray generation, random numbers, scene and
+mesh loading, materials, the program build), the kernels the ground truth runs with every file
+they include (`GT_KERNELS`, followed through `#include`), the Open3D and NumPy versions (ray
+casting, random streams), the frame, resolution, sample count, σ and seed. Not the device: the
+cache is shared by every device (their rounding differs in the last bits, not in the samples).
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -28,23 +35,63 @@ def cache_dir() -> Path:
     return Path(os.environ.get("WORKBENCH_CACHE", Path.home() / ".cache" / "amortized-workbench")) / "groundtruth"
 
 
-# The kernels a ground-truth frame depends on (a change to any method's passes keeps the cache).
-GT_SOURCES = ("surface.cl", "shade.cl", "materials.cl", "noise.cl", "accumulate.cl", "common/frame.cl",
-              "common/fastmath.cl")
+# The kernels a ground-truth frame runs; what they include is followed (a change to any method's
+# own passes keeps the cache).
+GT_KERNELS = ("surface.cl", "shade.cl", "accumulate.cl")
+PACKAGE_DIR = Path(__file__).resolve().parent
+# The host code a sample goes through: camera and object motion, the rays (render.py), the random
+# offsets, the scene, its meshes and materials as loaded, and the program build (gpu/context.py).
+HOST_SOURCES = tuple(PACKAGE_DIR / f for f in ("groundtruth.py", "motion.py", "rng.py", "render.py", "scene.py",
+                                               "schema.py", "materials.py")) + (
+    PACKAGE_DIR.parent / "gpu" / "context.py",)
+_INCLUDE = re.compile(rb'^\s*#\s*include\s*[<"]([^">]+)[">]', re.M)
 
 
-def _shader_digest() -> str:
+def kernel_sources(kernels: tuple[str, ...] = GT_KERNELS) -> list[str]:
+    """The shader files (relative to shaders/) the kernels are built from: each kernel and every
+    file it includes, followed to the end, sorted."""
+    seen: set[str] = set()
+    todo = list(kernels)
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        todo += [m.decode() for m in _INCLUDE.findall((SHADER_DIR / name).read_bytes())]
+    return sorted(seen)
+
+
+def sample_sources() -> list[Path]:
+    """Every source file whose content changes a ground-truth sample."""
+    return list(HOST_SOURCES) + [SHADER_DIR / n for n in kernel_sources()]
+
+
+def code_digest(files: list[Path] | None = None) -> str:
+    """A hash of the files (default `sample_sources()`: names and contents) and of the library
+    versions that change a sample."""
+    import numpy
+    import open3d
+
     h = hashlib.sha256()
-    for name in GT_SOURCES:
-        h.update((SHADER_DIR / name).read_bytes())
+    for f in files if files is not None else sample_sources():
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    h.update(f"open3d {open3d.__version__} numpy {numpy.__version__}".encode())
     return h.hexdigest()[:12]
+
+
+def scene_digest(scene) -> str:
+    """The scene's own digest (its data, vertices, triangles) with every object's normals too."""
+    h = hashlib.sha256(scene.digest().encode())
+    for obj in scene.objects:
+        h.update(np.ascontiguousarray(obj.mesh.normals).tobytes())
+    return h.hexdigest()[:16]
 
 
 class GroundTruth:
     def __init__(self, renderer: Renderer, samples: int = SAMPLES_GT, sigma: float = SIGMA_GT, seed: int = 0,
                  cache: bool = True) -> None:
         self.r, self.samples, self.sigma, self.seed, self.cache = renderer, samples, sigma, seed, cache
-        self._key = f"{renderer.scene.digest()}-{_shader_digest()}-v{CACHE_VERSION}"
+        self._key = f"{scene_digest(renderer.scene)}-{code_digest()}-v{CACHE_VERSION}"
 
     def path(self, t: int) -> Path:
         r = self.r
