@@ -3,8 +3,11 @@
 Frames are rendered in one process, frame by frame, every method in turn (alternating order),
 each method keeping its own history.
 Quality (PSNR, SSIM, flicker) is measured on the frames t with (t - start) % quality_every == 0,
-the same frames for every method; cost (ms per pass, evaluations and rays per pixel, state bytes)
-on every frame. Each method renders one warm-up frame (then resets) so OpenCL JIT time is not
+the same frames for every method; cost (ms per pass, evaluations and rays per pixel, memory)
+on every frame. Memory is two figures per method: `state_bytes`, the state it carries from frame
+to frame, and `device_bytes`, all the device memory it holds (state and per-frame buffers, the
+most over the frames); the renderer's own buffers, shared by all methods, are
+`renderer_device_bytes`. Each method renders one warm-up frame (then resets) so OpenCL JIT time is not
 charged to frame 0.
 """
 
@@ -57,6 +60,8 @@ class RunResult:
     maps: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     jittered_sweep: dict[float, float] | None = None  # alpha -> mean PSNR, when swept
     settings: list[tuple[str, str, dict[str, Any]]] | None = None  # (label, key, params) when run by setting
+    device_bytes: dict[str, int] = field(default_factory=dict)  # label -> Method.device_bytes(), max over frames
+    renderer_device_bytes: int | None = None  # the shared renderer's buffers (scene, frame records)
 
     def summary(self) -> dict[str, Any]:
         s = self.session
@@ -71,6 +76,7 @@ class RunResult:
             "quality_start": s.quality_start if s.quality_start is not None else s.start,
             "gt_samples": s.gt_samples,
             "gt_ms_per_frame": self.gt_ms,
+            "renderer_device_bytes": self.renderer_device_bytes,
             "methods": {},
         }
         events = stability.scene_events(s.scene, s.frame_range)
@@ -98,6 +104,7 @@ class RunResult:
                 "evals_per_pixel_max": max(r.evals_max for r in rows),
                 "rays_per_pixel_mean": statistics.fmean(r.rays_per_pixel for r in rows),
                 "state_bytes": self.state_bytes[key],
+                "device_bytes": self.device_bytes.get(key),
                 "params": _jsonable(params.get(key) or {}),
                 "stability": stability.method_summary(rows, events, s.start + s.frames),
             }
@@ -212,6 +219,7 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
         m.reset()
         methods[label] = m
     prev: dict[str, tuple[int, np.ndarray]] = {}
+    device: dict[str, int] = {}
     bar = tqdm(session.frame_range, desc="methods", unit="frame", disable=not progress, file=sys.stderr)
     for n, t in enumerate(bar):
         for key in (labels if n % 2 == 0 else labels[::-1]):
@@ -232,6 +240,8 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
                 if p is not None and p[0] == t - 1 and (t - 1) in refs:
                     row.flicker = metrics.flicker(refs[t - 1], refs[t], p[1], out.color)
             prev[key] = (t, out.color)
+            if out.device_bytes is not None:
+                device[key] = max(device.get(key, 0), out.device_bytes)
             if on_row is not None:
                 on_row(key, t, out, row, m.state_bytes())
             if t == showcase_t:
@@ -240,5 +250,8 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
             rows.append(row)
     state = {key: m.state_bytes() for key, m in methods.items()}
     rows.sort(key=lambda row: (labels.index(row.method), row.frame))  # reports list method by method
+    from workbench.methods.base import held_device_bytes
+
     return RunResult(session, r.gpu.device_name, rows, state, qf, showcase, showcase_t,
-                     statistics.median(gt_times) if gt_times else None, maps, sweep, settings)
+                     statistics.median(gt_times) if gt_times else None, maps, sweep, settings, device,
+                     held_device_bytes(r))

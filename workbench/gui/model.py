@@ -48,6 +48,15 @@ def view_names(methods: list[str]) -> list[str]:
     return names + ["psnr"]
 
 
+def memory_label(o: FrameOutput) -> str:
+    """The method's memory per pixel: the state kept between frames and all device memory it holds."""
+    if o.state_bytes is None and o.device_bytes is None:
+        return ""
+    npx = o.color.shape[0] * o.color.shape[1]
+    f = lambda b: "?" if b is None else f"{b / npx:.0f}"  # noqa: E731
+    return f"  {f(o.state_bytes)} B/px state, {f(o.device_bytes)} device"
+
+
 class WorkbenchModel:
     def __init__(self, session: Session, source: Any = None, stratified_choices: list[int] | None = None) -> None:
         from workbench.gui.sources import LocalSource
@@ -201,7 +210,7 @@ class WorkbenchModel:
                     res[name] = (None, name)
                 continue
             img = o.color if not difference or ref is None else np.clip(0.5 + 4 * (o.color - ref), 0, 1)
-            res[view] = (img, f"{k}  {o.ms_total:.0f} ms  {float(o.evals.mean()):.2f} evals/px")
+            res[view] = (img, f"{k}  {o.ms_total:.0f} ms  {float(o.evals.mean()):.2f} evals/px" + memory_label(o))
             for name in MAP_VIEWS:
                 if name in o.maps:
                     m = o.maps[name]

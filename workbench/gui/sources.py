@@ -283,8 +283,9 @@ class RecordingSource:
                 maps = self.rec.maps(key, t)
                 color = self.rec.color(key, t)
                 evals = maps.get("eval", np.full(color.shape[:2], v["evals_mean"], np.float32))
+                mem = [self.rec.attrs.get(k, {}).get(key) for k in ("state_bytes", "device_bytes")]
                 out.append(("frame", self.gens[key], key, t,
-                            FrameOutput(color, evals, v["rays_per_pixel"], self.rec.passes(key, t), maps)))
+                            FrameOutput(color, evals, v["rays_per_pixel"], self.rec.passes(key, t), maps, *mem)))
                 sent.add(t)
         for t in self.gt_frames:
             if t <= self.target and t not in self.gt_sent:

@@ -1,18 +1,25 @@
-"""The one interface every method has: reset, render frame t, outputs, state bytes.
+"""The one interface every method has: reset, render frame t, outputs, device memory.
 
 The CLI, the GUI, the recorder and the benchmarks drive methods only through `Method`; a
 method's extra maps (eval count, N, alpha, residual, fail mask) travel by name in
 `FrameOutput.maps`, so views and recordings show them without knowing the method.
+
+Memory, two figures per method: `state_bytes()`, the state carried from frame to frame (each
+method states it), and `device_bytes()`, every byte of device memory the method object holds
+(state and per-frame scratch alike), counted here for every method by walking its attributes.
 """
 
 from __future__ import annotations
 
 import math
+import types
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
+import pyopencl as cl
+import pyopencl.array as cla
 
 from workbench.errors import WorkbenchError
 from workbench.render import Renderer
@@ -25,6 +32,8 @@ class FrameOutput:
     rays_per_pixel: float
     ms: dict[str, float]  # per pass, from OpenCL profiling events (host passes timed on the host)
     maps: dict[str, np.ndarray] = field(default_factory=dict)
+    state_bytes: int | None = None  # Method.state_bytes() after this frame
+    device_bytes: int | None = None  # Method.device_bytes() after this frame
 
     @property
     def ms_total(self) -> float:
@@ -101,7 +110,7 @@ class Method(ABC):
         rays, _ = self.r.take_counts()
         ms = self.r.gpu.take_timings()
         npx = self.r.width * self.r.height
-        return FrameOutput(color, evals, rays / npx, ms, maps)
+        return FrameOutput(color, evals, rays / npx, ms, maps, self.state_bytes(), self.device_bytes())
 
     @abstractmethod
     def _render(self, t: int) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
@@ -110,6 +119,13 @@ class Method(ABC):
     def state_bytes(self) -> int:
         """Bytes of state carried from frame to frame."""
         return 0
+
+    def device_bytes(self) -> int:
+        """Bytes of device memory this method holds: every OpenCL buffer reachable from its
+        attributes (through lists, tuples, sets, dicts and plain objects), each buffer once however
+        many arrays view it. The renderer's buffers (scene, frame records), shared by all methods,
+        are not counted (`renderer_device_bytes`); nor are arrays a frame makes and drops."""
+        return held_device_bytes(self, skip=(self.r,))
 
     def set_params(self, **params: Any) -> None:
         """Change parameters between frames (GUI sliders); history is kept."""
@@ -122,3 +138,44 @@ class Method(ABC):
         c = color.get() if hasattr(color, "get") else color
         c = c.reshape(self.r.height, self.r.width, -1)
         return c if c.shape[-1] == 3 else np.ascontiguousarray(c[..., :3])
+
+
+def held_device_bytes(root: Any, skip: tuple[Any, ...] = ()) -> int:
+    """Bytes of the distinct OpenCL buffers reachable from `root`'s attributes and containers.
+
+    A pyopencl Array counts its whole base buffer (a view or slice counts the buffer it is in,
+    once); a bare cl.Buffer counts its size. Host arrays, numbers and strings are not walked;
+    objects in `skip`, renderers other than `root` (shared by all methods) and the GPU context
+    (whose program cache holds no arrays) are not entered."""
+    from gpu.context import GpuContext
+
+    seen: set[int] = {id(x) for x in skip}
+    buffers: dict[int, int] = {}
+    stack = [root]
+    while stack:
+        o = stack.pop()
+        if id(o) in seen:
+            continue
+        seen.add(id(o))
+        if isinstance(o, cla.Array):
+            buf = o.base_data
+            if buf is not None:
+                buffers[buf.int_ptr] = buf.size
+            continue
+        if isinstance(o, cl.MemoryObjectHolder):
+            buffers[o.int_ptr] = o.size
+            continue
+        if o is None or isinstance(o, (str, bytes, int, float, complex, np.ndarray, np.generic, type, GpuContext,
+                                       types.FunctionType, types.MethodType, types.ModuleType)):
+            continue
+        if isinstance(o, Renderer) and o is not root:  # shared by every method of the run
+            continue
+        if isinstance(o, dict):
+            stack.extend(o.values())
+        elif isinstance(o, (list, tuple, set, frozenset)):
+            stack.extend(o)
+        elif hasattr(o, "__dict__"):
+            stack.extend(vars(o).values())
+        elif hasattr(o, "__slots__"):
+            stack.extend(getattr(o, k) for k in o.__slots__ if hasattr(o, k))
+    return int(sum(buffers.values()))
