@@ -219,3 +219,65 @@ def test_bad_repeats(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--repeats" in err[0]
     assert not out.exists()
+
+
+def _session_rows(name, a_psnr, s4_psnr=30.0, evals=1.1, jittered=True, ss4=True, repeats=1):
+    rows = [_row("noaa", "noaa", 20, 10, 1), _row("amortized", "amortized", a_psnr, 14, evals, ms_vs_noaa=1.4,
+                                                  wall_vs_noaa=1.4, repeats=repeats, deterministic=True)]
+    if ss4:
+        rows.append(_row("ss4", "ss4", s4_psnr, 100, 16))
+        rows[1].update(ms_vs_ss4=0.1, wall_vs_ss4=0.1)
+    if jittered:
+        rows.append(_row("jittered", "jittered", 25, 12, 1))
+    for r in rows:
+        r["session"] = name
+    return rows
+
+
+def test_bars_ss4_sessions_stated_as_tested():
+    """'amortized >= ss4 on two thirds of the sessions' is checked only with 3 sessions or more, and says so:
+    1 session is NOT TESTED (it was 'PASS ... 1 of 1 sessions (bar 2 of 3)'); 3 sessions need 2, 4 need 3."""
+    one = bench.bars(_session_rows("a", 31))
+    line = next(ln for ln in one if "ss4 on" in ln)
+    assert line.startswith("NOT TESTED") and "has 1" in line and "1 of 1" in line
+    three = _session_rows("a", 31) + _session_rows("b", 31) + _session_rows("c", 29)
+    line = next(ln for ln in bench.bars(three) if "ss4 on" in ln)
+    assert line == "PASS amortized >= ss4 on 2 of 3 sessions (bar 2 of 3: two thirds)"
+    four = three + _session_rows("d", 29)
+    line = next(ln for ln in bench.bars(four) if "ss4 on" in ln)
+    assert line == "FAIL amortized >= ss4 on 2 of 4 sessions (bar 3 of 4: two thirds)"
+
+
+def test_bars_no_session_exempt_by_name():
+    """The evals bar is checked on every session: a session named 'zoom' fails it exactly like any other."""
+    for name in ("brick_zoom", "other"):
+        lines = bench.bars(_session_rows(name, 31, evals=1.49))
+        assert f"FAIL {name}: 1.490 evals/px (bar 1.2)" in lines
+        assert f"PASS {name}: 1.100 evals/px (bar 1.2)" in bench.bars(_session_rows(name, 31, evals=1.1))
+
+
+def test_bars_not_tested_when_the_data_is_missing():
+    """A bar whose reference is not in the session is NOT TESTED, with the reason, never PASS."""
+    lines = bench.bars(_session_rows("s", 31, jittered=False, ss4=False))
+    assert "NOT TESTED s: amortized - jittered >= +2 dB (no jittered setting)" in lines
+    assert "NOT TESTED s: 8x faster than ss4 per frame, sum of passes (no ss4 in this session)" in lines
+    assert "NOT TESTED s: the same quality in every repeat (1 run; --repeats 2 or more)" in lines
+    assert not any("ss4" in ln and ln.startswith(("PASS", "FAIL")) for ln in lines)
+    assert bench.bars([_row("noaa", "noaa", 20, 10, 1)]) == [
+        "NOT TESTED s: the amortized bars (no amortized setting in this session)",
+        "NOT TESTED amortized >= ss4 on two thirds of the sessions (needs 3 sessions with both measured, has 0)"]
+    rep = bench.bars(_session_rows("s", 31, repeats=3))
+    assert "PASS s: the same PSNR, SSIM and flicker bit for bit in all 3 repeats" in rep
+
+
+def test_bench_reports_device_memory(tiny_bench):
+    """bench.csv has the method's whole device memory beside its state; bench.md states both."""
+    out, rows = tiny_bench
+    by = {r["method"]: r for r in rows}
+    a = by["amortized"]
+    assert float(a["device_bytes_per_pixel"]) > float(a["state_bytes_per_pixel"]) == 34
+    assert float(by["noaa"]["device_bytes"]) == 0
+    md = (out / "bench.md").read_text()
+    assert "device B/px" in md and "state B/px" in md
+    assert f"INFO brick_pan: {float(a['device_bytes_per_pixel']):.1f} B/px of device memory held by the method" in md
+    assert "NOT TESTED amortized >= ss4 on two thirds of the sessions" in md and "(bar 2 of 3)" not in md

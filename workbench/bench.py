@@ -17,7 +17,7 @@ Per session:
 
 Writes, each file atomically: bench.csv and bench.md (one row per session and setting: PSNR,
 SSIM, flicker, ms per frame as the sum of the passes and as wall time, ms per pass, evaluations
-and rays per pixel, bytes of state, ratios to `noaa` and `ss4` of the same run, the bars), one
+and rays per pixel, bytes of state kept between frames and of device memory held in total, ratios to `noaa` and `ss4` of the same run, the bars), one
 chart per session (`<session>_chart.png`: PSNR against ms per frame and against evaluations per
 pixel, Pareto front), and per session `<session>/summary.json` and `frames.csv`. The profile
 (share of each pass in the amortized and ss4 frames) and the shader evaluation rate
@@ -187,6 +187,7 @@ def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
         first = per_run[0]
         ms_runs = [statistics.median(r.ms for r in rr) for rr in per_run]
         wall_runs = [statistics.median(r.wall_ms for r in rr) for rr in per_run]
+        dev = max((res.device_bytes[s.label] for res in sb.runs if s.label in res.device_bytes), default=None)
         passes = sorted({p for rr in per_run for r in rr for p in r.passes},
                         key=lambda p: (PASS_ORDER.index(p) if p in PASS_ORDER else len(PASS_ORDER), p))
         row: dict[str, Any] = {
@@ -202,6 +203,8 @@ def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
             "rays_per_pixel": statistics.fmean(r.rays_per_pixel for r in first),
             "state_bytes": sb.runs[0].state_bytes[s.label],
             "state_bytes_per_pixel": sb.runs[0].state_bytes[s.label] / npx,
+            "device_bytes": dev,
+            "device_bytes_per_pixel": None if dev is None else dev / npx,
             "repeats": len(sb.runs), "deterministic": sb.deterministic,
         }
         for p in passes:
@@ -240,12 +243,16 @@ def dominated_by(point: tuple[float, float], others: list[tuple[float, float]]) 
 
 
 def bars(rows: list[dict[str, Any]]) -> list[str]:
-    """The amortized method's bars, each line 'PASS'/'FAIL'/'INFO' with the numbers.
+    """The amortized method's bars, each line 'PASS'/'FAIL'/'INFO'/'NOT TESTED' with the numbers.
 
-    Issue 6: on or beyond the Pareto front of every other method (brick pan: both charts), at least
-    8× faster than ss4 per frame and at most 1.5× noaa (both as the sum of passes and as wall
-    time). Earlier bars: ≥ jittered (best α of the sweep) + 2 dB; ≥ ss4 on 2 of 3 sessions;
-    ≤ 1.2 evals/px except under zoom; ≤ the paper's 34 B/px of state.
+    Every bar is stated as it was checked, and a bar the rows cannot check (no ss4 or no jittered
+    setting in a session, too few sessions, one run only) says NOT TESTED and why, never PASS.
+    Issue 6: on or beyond the Pareto front of every other method (both charts), at least 8× faster
+    than ss4 per frame and at most 1.5× noaa (both as the sum of passes and as wall time). Earlier
+    bars: ≥ jittered (best α of the sweep) + 2 dB; ≥ ss4 on at least two thirds of the sessions,
+    checked only on 3 sessions or more (the paper's 2 of 3); ≤ 1.2 evals/px on every session
+    (no session is exempt by its name); ≤ the paper's 34 B/px of state; the same quality in every
+    repeat. Device memory in total (the state and the per-frame buffers the method holds) is INFO.
     """
     out = []
     sessions = list(dict.fromkeys(r["session"] for r in rows))
@@ -255,44 +262,67 @@ def bars(rows: list[dict[str, Any]]) -> list[str]:
         by = {r["method"]: r for r in srows}
         a, s4 = by.get("amortized"), by.get("ss4")
         if not a:
+            out.append(f"NOT TESTED {s}: the amortized bars (no amortized setting in this session)")
             continue
         jit = [r for r in srows if r["key"] == "jittered" and r["psnr"] is not None]
         if jit and a["psnr"] is not None:
             j = max(jit, key=lambda r: r["psnr"])
             d = a["psnr"] - j["psnr"]
-            out.append(f"{'PASS' if d >= 2 else 'FAIL'} {s}: amortized - jittered (best, {j['params'] or 'default'}) "
-                       f"= {d:+.2f} dB (bar +2)")
+            out.append(f"{'PASS' if d >= 2 else 'FAIL'} {s}: amortized - jittered (best of {len(jit)}, "
+                       f"{j['params'] or 'default'}) = {d:+.2f} dB (bar +2)")
+        else:
+            out.append(f"NOT TESTED {s}: amortized - jittered >= +2 dB ("
+                       + ("no jittered setting" if not jit else "amortized has no PSNR") + ")")
         if s4 and a["psnr"] is not None and s4["psnr"] is not None:
             d = a["psnr"] - s4["psnr"]
             beats_ss4 += d >= 0
             n_ss4 += 1
             out.append(f"INFO {s}: amortized - ss4 = {d:+.2f} dB")
-        if "zoom" not in s:
-            e = a["evals_per_pixel"]
-            out.append(f"{'PASS' if e <= 1.2 else 'FAIL'} {s}: {e:.3f} evals/px (bar 1.2)")
+        e = a["evals_per_pixel"]
+        out.append(f"{'PASS' if e <= 1.2 else 'FAIL'} {s}: {e:.3f} evals/px (bar 1.2)")
         for col, what in (("ms", "sum of passes"), ("wall", "wall time")):
-            v = a[f"{col}_vs_ss4"]
+            v = a.get(f"{col}_vs_ss4")
             if v is not None:
                 out.append(f"{'PASS' if v <= 1 / 8 else 'FAIL'} {s}: {1 / v:.1f}x faster than ss4 per frame, "
                            f"{what} (bar 8x)")
-            v = a[f"{col}_vs_noaa"]
+            else:
+                out.append(f"NOT TESTED {s}: 8x faster than ss4 per frame, {what} (no ss4 in this session)")
+            v = a.get(f"{col}_vs_noaa")
             if v is not None:
                 out.append(f"{'PASS' if v <= 1.5 else 'FAIL'} {s}: {v:.2f}x noaa's frame time, {what} (bar 1.5)")
+            else:
+                out.append(f"NOT TESTED {s}: at most 1.5x noaa's frame time, {what} (no noaa in this session)")
         others = [r for r in srows if r["key"] != "amortized" and r["psnr"] is not None]
-        if others and a["psnr"] is not None:
-            for cost, what in (("ms_per_frame", "ms per frame"), ("evals_per_pixel", "evals per pixel")):
-                dom = dominated_by((a[cost], a["psnr"]), [(r[cost], r["psnr"]) for r in others])
-                names = ", ".join(others[i]["method"] for i in dom)
-                out.append(f"{'PASS' if not dom else 'FAIL'} {s}: amortized on or beyond the Pareto front of the "
-                           f"other methods, PSNR against {what}" + (f" (dominated by {names})" if dom else ""))
+        for cost, what in (("ms_per_frame", "ms per frame"), ("evals_per_pixel", "evals per pixel")):
+            if not others or a["psnr"] is None:
+                out.append(f"NOT TESTED {s}: amortized on or beyond the Pareto front of the other methods, PSNR "
+                           f"against {what} (" + ("no other method" if not others else "amortized has no PSNR")
+                           + ")")
+                continue
+            dom = dominated_by((a[cost], a["psnr"]), [(r[cost], r["psnr"]) for r in others])
+            names = ", ".join(others[i]["method"] for i in dom)
+            out.append(f"{'PASS' if not dom else 'FAIL'} {s}: amortized on or beyond the Pareto front of the "
+                       f"{len(others)} other settings, PSNR against {what}" + (f" (dominated by {names})" if dom else ""))
         b = a["state_bytes_per_pixel"]
-        out.append(f"{'PASS' if b <= PAPER_BYTES_PER_PIXEL else 'FAIL'} {s}: {b:.1f} B/px of state "
-                   f"(paper {PAPER_BYTES_PER_PIXEL:.1f})")
-        if not a.get("deterministic", True):
-            out.append(f"FAIL {s}: quality differed between repeats (expected bit-identical)")
-    if n_ss4:
-        out.append(f"{'PASS' if beats_ss4 >= min(2, n_ss4) else 'FAIL'} amortized >= ss4 on {beats_ss4} of {n_ss4} "
-                   f"sessions (bar 2 of 3)")
+        out.append(f"{'PASS' if b <= PAPER_BYTES_PER_PIXEL else 'FAIL'} {s}: {b:.1f} B/px of state kept between "
+                   f"frames (paper {PAPER_BYTES_PER_PIXEL:.1f})")
+        total = a.get("device_bytes_per_pixel")
+        if total is not None:
+            out.append(f"INFO {s}: {total:.1f} B/px of device memory held by the method in total "
+                       f"({b:.1f} of it state, {total - b:.1f} per-frame buffers; no bar)")
+        reps = int(a.get("repeats") or 1)
+        if reps < 2:
+            out.append(f"NOT TESTED {s}: the same quality in every repeat (1 run; --repeats 2 or more)")
+        else:
+            out.append(f"{'PASS' if a.get('deterministic', True) else 'FAIL'} {s}: the same PSNR, SSIM and flicker "
+                       f"bit for bit in all {reps} repeats")
+    need = math.ceil(2 * n_ss4 / 3)
+    if n_ss4 >= 3:
+        out.append(f"{'PASS' if beats_ss4 >= need else 'FAIL'} amortized >= ss4 on {beats_ss4} of {n_ss4} sessions "
+                   f"(bar {need} of {n_ss4}: two thirds)")
+    else:
+        out.append(f"NOT TESTED amortized >= ss4 on two thirds of the sessions (needs 3 sessions with both measured, "
+                   f"has {n_ss4}" + (f"; amortized >= ss4 on {beats_ss4} of {n_ss4}" if n_ss4 else "") + ")")
     return out
 
 
@@ -304,7 +334,8 @@ def bars(rows: list[dict[str, Any]]) -> list[str]:
 TABLE = [("session", "session"), ("method", "setting"), ("psnr", "PSNR dB"), ("ssim", "SSIM"),
          ("flicker", "flicker"), ("ms_per_frame", "ms/frame"), ("wall_ms_per_frame", "wall ms"),
          ("ms_vs_noaa", "× noaa"), ("ms_vs_ss4", "× ss4"), ("evals_per_pixel", "evals/px"),
-         ("rays_per_pixel", "rays/px"), ("state_bytes_per_pixel", "B/px")]
+         ("rays_per_pixel", "rays/px"), ("state_bytes_per_pixel", "state B/px"),
+         ("device_bytes_per_pixel", "device B/px")]
 
 
 def _fmt(v: Any) -> str:
