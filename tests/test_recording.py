@@ -142,3 +142,66 @@ def test_replay_refuses_incomplete(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "part.zarr"), "--out", str(tmp_path / "o")]) == 2
     assert "stopped at noaa frame 0" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_cross_device_criterion():
+    """On another device a frame passes when at most 1 % of pixels differ by more than 2e-3 and its PSNR against
+    the recording is at least 40 dB; on the recording's device only bit for bit passes."""
+    from workbench import recording as R
+
+    rng = np.random.default_rng(0)
+    rec = rng.random((100, 100, 3)).astype(np.float32) * 0.8 + 0.1
+    n = rec.shape[0] * rec.shape[1]
+
+    def with_pixels(share: float, delta: float) -> np.ndarray:
+        c = rec.copy()
+        idx = rng.choice(n, int(round(share * n)), replace=False)
+        c.reshape(-1, 3)[idx] += delta
+        return c
+
+    rounding = rec + np.float32(1.5e-3)  # every pixel off, all within the tolerance
+    flipped = with_pixels(0.001, 0.3)  # 10 pixels whose reprojection decision flipped: far off, few
+    assert R.compare(rec, rounding, same_device=False)[0] and R.compare(rec, flipped, same_device=False)[0]
+    assert not R.compare(rec, rounding, same_device=True)[0] and not R.compare(rec, flipped, same_device=True)[0]
+    assert R.compare(rec, rec.copy(), same_device=True)[0]
+    many = with_pixels(0.012, 0.02)  # 1.2 % of pixels off: the share fails (PSNR is still high)
+    ok, p, what = R.compare(rec, many, same_device=False)
+    assert not ok and p > R.MIN_PSNR_DB and "1.20 %" in what
+    far = with_pixels(0.008, 0.3)  # 0.8 % of pixels, far off: the PSNR fails (the share passes)
+    ok, p, what = R.compare(rec, far, same_device=False)
+    assert not ok and p < R.MIN_PSNR_DB and "0.80 %" in what
+    drift = rec + np.float32(0.004)  # a systematic difference: every pixel
+    assert not R.compare(rec, drift, same_device=False)[0]
+
+
+def test_verify_on_another_device(tmp_path, capsys, monkeypatch):
+    """run --verify where the re-render rounds differently (the same device built with
+    -cl-unsafe-math-optimizations reports itself as another): not bit for bit, yet within the stated
+    criterion, and the output says which criterion and how far the furthest frame is; a recording
+    shifted by 0.01 everywhere fails it."""
+    import re
+    import shutil
+
+    from gpu import context
+
+    rec = tmp_path / "rec.zarr"
+    args = [*ARGS[:-3], "--methods", "noaa,taa", "--quiet"]
+    assert main(["run", str(BRICK_PAN), *args, "--out", str(tmp_path / "o"), "--record", str(rec)]) == 0
+    shutil.copytree(rec, tmp_path / "shifted.zarr")
+    monkeypatch.setenv("WORKBENCH_CL_OPTIONS", "-cl-unsafe-math-optimizations")
+    monkeypatch.setattr(context, "_DEFAULT", context._DEFAULT)  # the command opens its own; restored after
+    capsys.readouterr()
+    assert main(["run", str(BRICK_PAN), *args, "--out", str(tmp_path / "v"), "--verify", str(rec)]) == 0
+    out = capsys.readouterr().out
+    assert "OK" in out and "other device: at most 1 % of pixels off by more than 0.002" in out
+    far = re.search(r"furthest: (\w+) frame (\d+): .*max \|difference\| ([0-9.e+-]+)", out)
+    assert far and float(far.group(3)) > 0, f"the re-render must differ from the recording at all: {out}"
+    import zarr
+
+    arr = zarr.open_array(str(tmp_path / "shifted.zarr" / "taa" / "color"), mode="r+")
+    arr[1] = np.asarray(arr[1]) + np.float32(0.01)
+    assert main(["run", str(BRICK_PAN), *args, "--out", str(tmp_path / "v2"), "--verify",
+                 str(tmp_path / "shifted.zarr")]) == 1
+    out = capsys.readouterr().out
+    assert "taa frame 1: 768 pixels differ by more than 0.002 (100.00 %, bar 1 %)" in out and "FAILED" in out
+    assert not (tmp_path / "v2").exists()

@@ -226,3 +226,57 @@ def test_capped_psnr_mean():
     assert stability.capped_psnr_mean(rows) == pytest.approx((20 + 60 + 60) / 3)
 
 # }}}
+
+
+# {{{ where `workbench stability` writes
+
+STRESS_ARGS = ["--size", "32x24", "--frames", "2", "--gt-samples", "4", "--methods", "noaa", "--quiet"]
+
+
+def test_stability_writes_only_into_out(tmp_path, monkeypatch, capsys):
+    """Run from any folder, `workbench stability` writes into --out and nowhere else (it wrote ./BENCHMARKS.md);
+    --benchmarks-md PATH also replaces that file's Stability section, keeping the rest."""
+    from workbench.cli import main
+
+    case = stability.STRESS_DIR / "empty_frame.toml"
+    monkeypatch.chdir(tmp_path)
+    assert main(["stability", str(case), *STRESS_ARGS, "--out", "o"]) == 0
+    written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
+    assert written and all(p.startswith("o/") for p in written), written
+    assert "o/stability.md" in written and "o/empty_frame/summary.json" in written
+    md = tmp_path / "notes" / "B.md"
+    md.parent.mkdir()
+    md.write_text("# Mine\n\nkept\n")
+    assert main(["stability", str(case), *STRESS_ARGS, "--out", "o2", "--benchmarks-md", str(md)]) == 0
+    text = md.read_text()
+    assert text.startswith("# Mine\n\nkept\n") and stability.BEGIN in text and "| empty_frame | noaa |" in text
+    assert "--benchmarks-md BENCHMARKS.md" in text
+    assert not (tmp_path / "BENCHMARKS.md").exists()
+
+
+@pytest.mark.parametrize("bad, why", [("nofolder/B.md", "does not exist"), (".", "is a folder")])
+def test_stability_bad_benchmarks_md(tmp_path, monkeypatch, capsys, bad, why):
+    """A --benchmarks-md that cannot be written is an error before anything renders: exit 2, nothing written."""
+    from workbench.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["stability", str(stability.STRESS_DIR / "empty_frame.toml"), *STRESS_ARGS, "--out", "o",
+                 "--benchmarks-md", bad]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--benchmarks-md" in err[0] and why in err[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_stability_checks_every_session_first(tmp_path, monkeypatch, capsys):
+    """A bad session among good ones is an error before the first case renders: nothing written."""
+    from workbench.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[session]\nscene = 'nothere.toml'\n")
+    out = tmp_path / "o"
+    assert main(["stability", str(stability.STRESS_DIR / "empty_frame.toml"), str(bad), *STRESS_ARGS,
+                 "--out", str(out)]) == 2
+    assert "bad.toml" in capsys.readouterr().err
+    assert not out.exists()
+
+# }}}

@@ -42,6 +42,56 @@ def _apply_overrides(s, args: argparse.Namespace) -> None:
         sessions.check_methods(s.methods, s.params, None, "--methods")
 
 
+def _open_device(args: argparse.Namespace):
+    """Open the OpenCL device of --device (else $WORKBENCH_CL_DEVICE, else PoCL) before anything
+    renders or is written: a missing device is a one-line error naming it, exit 2."""
+    import os
+
+    from gpu.context import ENV, GpuError, use_device
+
+    spec = getattr(args, "device", None)
+    try:
+        return use_device(spec)
+    except GpuError as exc:
+        field = "--device" if spec is not None else ENV if os.environ.get(ENV) else None
+        raise WorkbenchError(str(exc), field=field) from None
+
+
+def _check_out(path: str | Path, field: str = "--out") -> Path:
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise WorkbenchError("exists and is not a folder", field=field)
+    return out
+
+
+def cmd_devices(args: argparse.Namespace) -> int:
+    """The OpenCL platforms and devices there are, each with the name --device takes."""
+    import os
+
+    from gpu.context import ENV, GpuError, _pick, default_device, devices
+
+    try:
+        infos = devices()
+    except GpuError as exc:
+        raise WorkbenchError(str(exc)) from None
+    if not infos:
+        raise WorkbenchError("no OpenCL device found (is pocl-binary-distribution installed?)")
+    chosen = default_device(infos).spec
+    note = "default"
+    if os.environ.get(ENV):
+        try:
+            chosen, note = _pick(os.environ[ENV]).spec, f"${ENV}"
+        except GpuError as exc:
+            raise WorkbenchError(str(exc), field=ENV) from None
+    for platform in dict.fromkeys(i.platform for i in infos):
+        print(f"platform '{platform}'")
+        for i in (i for i in infos if i.platform == platform):
+            mark = f"  <- {note}" if i.spec == chosen else ""
+            print(f"  --device '{i.spec}'  {i.type}, {i.compute_units} compute units, "
+                  f"{i.global_mem_bytes / 2**30:.1f} GiB, {i.version}{mark}")
+    return 0
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from workbench import report, session as sessions
     from workbench.run import run
@@ -52,18 +102,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         guard.enable()
     s = sessions.load(args.target)
     _apply_overrides(s, args)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise WorkbenchError("exists and is not a folder", field="--out")
-    renderer = None
-    if args.device:
-        from gpu.context import GpuContext, GpuError
-        from workbench.render import Renderer
-
-        try:
-            renderer = Renderer(s.scene, *s.size, GpuContext(args.device))
-        except GpuError as exc:
-            raise WorkbenchError(str(exc), field="--device") from None
+    out = _check_out(args.out)
+    gpu = _open_device(args)
     from workbench.distributed import client_for
 
     client = client_for(args.scheduler)  # None: all in this process; checked before anything is written
@@ -79,12 +119,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         rec_path = Path(args.record)
         session_data = s.to_dict(rec_path.parent) if s.scene_path is not None else {}
-        device = renderer.gpu.device_name if renderer else __import__("gpu").default_context().device_name
+        device = gpu.device_name
         recorder = Recorder(rec_path, session_data, s.size, s.frames, s.start, device, s.methods, quality_frames(s),
                             s.scene.name)
-        on_row = lambda m, t, o, row, sb: recorder.add(m, t, o.color, o.maps, row, sb)  # noqa: E731
+        on_row = lambda m, t, o, row, sb: recorder.add(m, t, o.color, o.maps, row, sb, o.device_bytes)  # noqa: E731
     try:
-        result = run(s, progress=not args.quiet, renderer=renderer, sweep_jittered=args.sweep_jittered,
+        result = run(s, progress=not args.quiet, sweep_jittered=args.sweep_jittered,
                      on_row=on_row, on_gt=recorder.add_groundtruth if recorder is not None else None,
                      client=client)
     except KeyboardInterrupt:
@@ -100,19 +140,27 @@ def cmd_run(args: argparse.Namespace) -> int:
     if rec_in is not None:
         from workbench.recording import verify
 
-        bad = verify(rec_in, verify_colors, result.device)
+        from workbench.recording import criterion
+
+        bad, worst = verify(rec_in, verify_colors, result.device)
         for line in bad:
             print(line)
+        same = rec_in.attrs["device"] == result.device
+        if not same:
+            print(f"recorded on '{rec_in.attrs['device']}', re-rendered on '{result.device}'; furthest: {worst}")
         print(f"verify {args.verify}: {'FAILED' if bad else 'OK'} ({sum(len(v) for v in verify_colors.values())} "
-              f"frames compared, {'same' if rec_in.attrs['device'] == result.device else 'other'} device)")
+              f"frames compared, {criterion(same)})")
         if bad:
             return 1
     summary = report.write_all(result, out)
     if not args.quiet:
+        npx = s.size[0] * s.size[1]
         for key, m in summary["methods"].items():
             p = m["psnr_mean"]
+            dev = m.get("device_bytes")
             print(f"{key:10s} PSNR {p if p is None else round(p, 2)!s:>6} dB  {m['ms_per_frame']:8.1f} ms/frame  "
-                  f"{m['evals_per_pixel_mean']:.2f} evals/px  {m['state_bytes']} B state")
+                  f"{m['evals_per_pixel_mean']:.2f} evals/px  {m['state_bytes'] / npx:.1f} B/px state, "
+                  + ("? " if dev is None else f"{dev / npx:.1f} ") + "B/px device memory")
         from workbench.stability import summary_lines
 
         print("\n".join(summary_lines(summary)))
@@ -128,9 +176,8 @@ def cmd_stability(args: argparse.Namespace) -> int:
     paths = [Path(p) for p in args.sessions] or stability.stress_sessions()
     if not paths:
         raise WorkbenchError("no stress sessions found", field="sessions")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise WorkbenchError("exists and is not a folder", field="--out")
+    out = _check_out(args.out)
+    bench_md = _check_benchmarks_md(args.benchmarks_md) if args.benchmarks_md else None
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
     if methods:
         from workbench import session as sessions
@@ -150,21 +197,37 @@ def cmd_stability(args: argparse.Namespace) -> int:
         from gpu import guard
 
         guard.enable()
-    md = stability.report(paths, out, None if args.no_benchmarks else Path(args.benchmarks), methods=methods,
-                          size=size, frames=args.frames, gt_samples=args.gt_samples, progress=not args.quiet)
+    loaded = stability.load_sessions(paths)  # every session checked before anything renders or is written
+    _open_device(args)
+    md = stability.report(loaded, out, bench_md, methods=methods, size=size, frames=args.frames,
+                          gt_samples=args.gt_samples, progress=not args.quiet)
     if not args.quiet:
         print(md)
-    print(f"wrote {out}/stability.md" + ("" if args.no_benchmarks else f" and the Stability section of {args.benchmarks}"))
+    print(f"wrote {out}/stability.md and {out}/<case>/" + (f", and the Stability section of {bench_md}" if bench_md
+                                                           else ""))
     return 0
+
+
+def _check_benchmarks_md(path: str) -> Path:
+    """--benchmarks-md: a Markdown file (or a new one in an existing folder), checked before the run."""
+    p = Path(path)
+    if p.is_dir():
+        raise WorkbenchError("is a folder, not a Markdown file", field="--benchmarks-md")
+    if not p.parent.is_dir():
+        raise WorkbenchError(f"folder '{p.parent}' does not exist", field="--benchmarks-md")
+    if p.exists():
+        try:
+            p.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise WorkbenchError(f"cannot be read as UTF-8 text ({type(exc).__name__})", file=p) from None
+    return p
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from workbench import session as sessions
     from workbench.bench import DEFAULT_SESSIONS, bench, profile
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise WorkbenchError("exists and is not a folder", field="--out")
+    out = _check_out(args.out)
     if not 1 <= args.repeats <= 100:
         raise WorkbenchError(f"must be at least 1 and at most 100, got {args.repeats}", field="--repeats")
     items = []
@@ -172,9 +235,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         s = sessions.load(target)
         _apply_overrides(s, args)
         items.append((Path(target).stem, s))
+    _open_device(args)
     if args.profile:
         print(profile(items, out, progress=not args.quiet))
-        print(f"wrote {args.out}/profile.md and profile.csv")
+        print(f"wrote {out}/profile.md and profile.csv")
         return 0
     from workbench.distributed import client_for
 
@@ -189,7 +253,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             client.close()
     for line in lines:
         print(line)
-    print(f"wrote {args.out}/bench.md, bench.csv and one chart per session")
+    print(f"wrote {out}/bench.md, bench.csv and one chart per session")
     return 0
 
 
@@ -249,6 +313,7 @@ def cmd_gui(args: argparse.Namespace) -> int:
     _apply_overrides(s, args)
     if args.frame is not None and not s.start <= args.frame < s.start + s.frames:
         raise WorkbenchError(f"frame {args.frame} is outside {s.start}..{s.start + s.frames - 1}", field="--frame")
+    _open_device(args)  # the render processes open the same device ($WORKBENCH_CL_DEVICE is set for them)
     if args.screenshot and not args.window:
         from workbench.gui.app import WorkbenchApp
 
@@ -291,9 +356,8 @@ def cmd_figures(args: argparse.Namespace) -> int:
         from workbench.render import check_size
 
         check_size(*size, field="--size")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise WorkbenchError("exists and is not a folder", field="--out")
+    out = _check_out(args.out)
+    _open_device(args)
     written = figures.make_figures(out, only=only, size=size, quick=args.quick, progress=not args.quiet)
     if not args.quiet:
         print(f"wrote {len(written)} files into {out}: " + ", ".join(p.name for p in written))
@@ -314,10 +378,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out", help="output folder (default ./out)")
     r.add_argument("--sweep-jittered", action="store_true",
                    help="pick jittered's alpha by a PSNR sweep over the quality frames first (as the paper does)")
-    r.add_argument("--device", help="OpenCL device: a substring of 'platform: device' (default PoCL, "
-                   "or $WORKBENCH_CL_DEVICE)")
+    _device_option(r)
     r.add_argument("--record", help="also write every frame's outputs and metrics to this zarr folder")
-    r.add_argument("--verify", help="re-render and compare with this recording (bit for bit on its device)")
+    r.add_argument("--verify", help="re-render and compare with this recording: bit for bit on the device that "
+                   "recorded it; on another, at most 1 %% of pixels off by more than 2e-3 and PSNR against the "
+                   "recording at least 40 dB, per method and frame")
     r.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786) or 'local' (a worker per core): "
                    "ground truth and sweeps run there (default $WORKBENCH_SCHEDULER, else all in this process)")
     r.add_argument("--debug", action="store_true",
@@ -325,15 +390,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true")
     r.set_defaults(func=cmd_run)
     st = sub.add_parser("stability", help="every method on every stress case (sessions/stress/): the stability "
-                        "table, also into BENCHMARKS.md's Stability section")
+                        "table into --out (and, with --benchmarks-md, into that file's Stability section)")
     st.add_argument("sessions", nargs="*", help="session files (default: sessions/stress/*.toml)")
     st.add_argument("--size")
     st.add_argument("--frames", type=int)
     st.add_argument("--gt-samples", type=int)
     st.add_argument("--methods", help="comma-separated keys (default: every method of the registry)")
-    st.add_argument("--out", default="out/stability")
-    st.add_argument("--benchmarks", default="BENCHMARKS.md", help="file whose Stability section is replaced")
-    st.add_argument("--no-benchmarks", action="store_true", help="only out/stability.md")
+    st.add_argument("--out", default="out/stability", help="output folder: stability.md and one folder per case "
+                    "(default ./out/stability)")
+    st.add_argument("--benchmarks-md", metavar="PATH", help="also replace the Stability section of this Markdown "
+                    "file (e.g. BENCHMARKS.md); without it no file outside --out changes")
+    _device_option(st)
     st.add_argument("--debug", action="store_true", help="the kernel guard on (see run --debug)")
     st.add_argument("--quiet", action="store_true")
     st.set_defaults(func=cmd_stability)
@@ -349,6 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
     gui.add_argument("--frames", type=int)
     gui.add_argument("--methods")
     gui.add_argument("--gt-samples", type=int)
+    _device_option(gui)
     gui.set_defaults(func=cmd_gui)
     p = sub.add_parser("replay", help="step through a recording in the GUI; --out: headless, the same reports as run")
     p.add_argument("recording")
@@ -375,6 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default $WORKBENCH_SCHEDULER, else all in this process)")
     b.add_argument("--farm-out", action="store_true", help="with --scheduler: every setting is its own task too "
                    "(same quality; its ms are then measured alone on a worker, not interleaved)")
+    _device_option(b)
     b.add_argument("--quiet", action="store_true")
     b.set_defaults(func=cmd_bench)
     a = sub.add_parser("precompute-alpha", help="simulate and store the alpha_tau_b table (§5.2)")
@@ -387,9 +456,17 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--size", help="WxH of the scene figures 8-12 (default: the sessions' own; fig3/fig6 charts "
                    "keep theirs)")
     f.add_argument("--quick", action="store_true", help="tiny sizes, few frames, 16-sample ground truth (tests)")
+    _device_option(f)
     f.add_argument("--quiet", action="store_true")
     f.set_defaults(func=cmd_figures)
+    d = sub.add_parser("devices", help="list the OpenCL platforms and devices, with the name --device takes")
+    d.set_defaults(func=cmd_devices)
     return ap
+
+
+def _device_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--device", help="OpenCL device: a name `workbench devices` lists, or a part of it that "
+                        "names one device (default $WORKBENCH_CL_DEVICE, else PoCL)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -406,13 +483,36 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("workbench: interrupted", file=sys.stderr)
         return 130
-    except RuntimeError as exc:  # the kernel guard (--debug): a bug, not bad input, so exit 3
-        from gpu.guard import NonFiniteOutput
+    except Exception as exc:
+        if "gpu.guard" in sys.modules:  # the kernel guard (--debug): a bug, not bad input, so exit 3
+            from gpu.guard import NonFiniteOutput
 
-        if not isinstance(exc, NonFiniteOutput):
+            if isinstance(exc, NonFiniteOutput):
+                print(f"workbench: {exc}", file=sys.stderr)
+                return 3
+        line = _device_failure(exc)
+        if line is None:
             raise
-        print(f"workbench: {exc}", file=sys.stderr)
-        return 3
+        print(f"workbench: error: {line}", file=sys.stderr)
+        return 2
+
+
+def _device_failure(exc: BaseException) -> str | None:
+    """One line naming the device for an OpenCL failure (a kernel that does not build, a launch or
+    an allocation that fails at run time); None for anything else."""
+    if "gpu.context" not in sys.modules:
+        return None
+    import pyopencl as cl
+
+    from gpu import context
+
+    if isinstance(exc, context.GpuError):
+        return str(exc).splitlines()[0]
+    if isinstance(exc, cl.Error):
+        ctx = context._DEFAULT
+        return str(ctx.failure(exc) if ctx is not None else context.GpuError(
+            f"OpenCL failed: {context._first_line(exc)}"))
+    return None
 
 
 if __name__ == "__main__":

@@ -58,6 +58,7 @@ class Recorder:
         self.passes: dict[str, list[str]] = {}
         self._arrays: dict[str, Any] = {}
         self.state_bytes: dict[str, int] = {}
+        self.device_bytes: dict[str, int] = {}
 
     def _array(self, name: str, shape: tuple[int, ...]) -> Any:
         a = self._arrays.get(name)
@@ -72,9 +73,11 @@ class Recorder:
         self._array("groundtruth/color", (self.h, self.w, 3))[t - self.start] = image.astype(np.float32)
 
     def add(self, method: str, t: int, color: np.ndarray, maps: dict[str, np.ndarray], row: Any,
-            state_bytes: int) -> None:
+            state_bytes: int, device_bytes: int | None = None) -> None:
         i = t - self.start
         self.state_bytes[method] = int(state_bytes)
+        if device_bytes is not None:  # the most over the frames, as a run reports it
+            self.device_bytes[method] = max(self.device_bytes.get(method, 0), int(device_bytes))
         self._array(f"{method}/color", (self.h, self.w, 3))[i] = color.astype(np.float32)
         for name, m in maps.items():
             self._array(f"{method}/maps/{name}", (self.h, self.w))[i] = m.astype(np.float32)
@@ -87,7 +90,7 @@ class Recorder:
         self.done[method] = i + 1
         # After the chunks: never claims a missing frame.
         self.root.attrs.update({"frames_done": dict(self.done), "state_bytes": dict(self.state_bytes),
-                                "passes": self.passes})
+                                "device_bytes": dict(self.device_bytes), "passes": self.passes})
 
 
 class Recording:
@@ -154,20 +157,56 @@ class Recording:
         return {n: float(v) for n, v in zip(names, row) if not np.isnan(v)}
 
 
-def verify(recording: Recording, colors: dict[str, dict[int, np.ndarray]], device: str) -> list[str]:
-    """Compare re-rendered colours with a recording: bit for bit on the device that recorded it,
-    within 2e-3 (one half-float step of the amortized buffers) on another. Lines of differences."""
+# `run --verify` on a device other than the recording's: per method and frame, at most this share of
+# pixels may differ by more than PIXEL_TOL (max over channels), and the re-render's PSNR against
+# the recording must be at least this. Rounding differs between devices, and one flipped decision
+# (a reprojection test, a depth test) moves a pixel far more than any tolerance, so a criterion
+# on single pixels cannot hold; a systematic difference (another kernel, a wrong input) moves
+# most pixels and fails.
+PIXEL_TOL = 2e-3
+MAX_DIFFERING_SHARE = 0.01
+MIN_PSNR_DB = 40.0
+
+
+def criterion(same_device: bool) -> str:
+    """The criterion `verify` applies, in words (printed by `run --verify`)."""
+    if same_device:
+        return "bit for bit (same device)"
+    return (f"other device: at most {100 * MAX_DIFFERING_SHARE:g} % of pixels off by more than {PIXEL_TOL:g} and PSNR "
+            f"against the recording at least {MIN_PSNR_DB:g} dB, per method and frame")
+
+
+def compare(recorded: np.ndarray, color: np.ndarray, same_device: bool) -> tuple[bool, float, str]:
+    """(passes, PSNR against the recording, description) of one re-rendered frame."""
+    from workbench.metrics import psnr
+
+    rec, c = recorded.astype(np.float64), color.astype(np.float64)
+    d = np.abs(rec - c).max(axis=-1)
+    p = psnr(recorded, color)
+    if same_device:
+        n = int(np.count_nonzero(d))
+        return n == 0, p, f"{n} pixels differ, max |difference| {float(d.max(initial=0)):.3g} (bit for bit)"
+    share = float(np.mean(d > PIXEL_TOL))
+    ok = share <= MAX_DIFFERING_SHARE and p >= MIN_PSNR_DB
+    return ok, p, (f"{int(np.count_nonzero(d > PIXEL_TOL))} pixels differ by more than {PIXEL_TOL:g} "
+                   f"({100 * share:.2f} %, bar {100 * MAX_DIFFERING_SHARE:g} %), PSNR against the recording "
+                   f"{p:.1f} dB (bar {MIN_PSNR_DB:g}), max |difference| {float(d.max(initial=0)):.3g}")
+
+
+def verify(recording: Recording, colors: dict[str, dict[int, np.ndarray]], device: str) -> tuple[list[str], str]:
+    """Compare re-rendered colours with a recording: bit for bit on the device that recorded it;
+    on another, `compare`'s share of differing pixels and PSNR. (a line per frame that fails, the
+    frame furthest from the recording: "method frame t: ...")."""
     same_device = recording.attrs["device"] == device
-    tol = 0.0 if same_device else 2e-3
-    bad = []
+    bad, worst = [], (float("inf"), "every frame identical")
     for m, frames in colors.items():
         for t, c in sorted(frames.items()):
-            rec = recording.color(m, t)
-            d = float(np.max(np.abs(rec.astype(np.float64) - c.astype(np.float64))))
-            if d > tol:
-                n = int(np.count_nonzero(np.abs(rec - c).max(axis=-1) > tol))
-                bad.append(f"{m} frame {t}: {n} pixels differ, max |difference| {d:.3g} (tolerance {tol:g})")
-    return bad
+            ok, p, what = compare(recording.color(m, t), c, same_device)
+            if not ok:
+                bad.append(f"{m} frame {t}: {what}")
+            if p < worst[0]:
+                worst = (p, f"{m} frame {t}: {what}")
+    return bad, worst[1]
 
 
 def replay_result(rec: Recording) -> Any:
@@ -189,8 +228,9 @@ def replay_result(rec: Recording) -> Any:
     showcase_t = qf[-1]
     showcase = {m: rec.color(m, showcase_t) for m in rec.methods}
     showcase["groundtruth"] = np.asarray(rec.root["groundtruth/color"][showcase_t - rec.start])
+    device = {m: int(v) for m, v in a.get("device_bytes", {}).items() if m in rec.methods}
     return RunResult(s, a["device"], rows, {m: int(a["state_bytes"][m]) for m in rec.methods}, qf, showcase,
-                     showcase_t, None, {m: rec.maps(m, showcase_t) for m in rec.methods})
+                     showcase_t, None, {m: rec.maps(m, showcase_t) for m in rec.methods}, device_bytes=device)
 
 
 def replay_session(rec: Recording) -> Any:

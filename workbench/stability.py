@@ -18,9 +18,11 @@ Pure measures over a run's per-frame rows and images, shown by `workbench run` (
 - flicker over time is metrics.flicker per frame (in frames.csv); its mean and max are here.
 
 The stability report (`workbench stability`, `report()`) runs every method of the registry on
-every session in sessions/stress/ and writes a Markdown table into BENCHMARKS.md between the
-markers `<!-- stability:begin -->` and `<!-- stability:end -->`, marking where the limitations
-the paper states (§8, and the cost of §5.3) show in the numbers.
+every session in sessions/stress/ and writes its reports into `--out` only: one folder per case
+and stability.md, a Markdown table marking where the limitations the paper states (§8, and the
+cost of §5.3) show in the numbers. With `--benchmarks-md PATH` the table also replaces the text
+between the markers `<!-- stability:begin -->` and `<!-- stability:end -->` of that file (e.g.
+BENCHMARKS.md); no other file outside `--out` is ever written.
 """
 
 from __future__ import annotations
@@ -384,20 +386,30 @@ def residual_tracker(tau_e: float) -> tuple[dict[str, list[float]], Any]:
     return shares, on_frame
 
 
-def report(paths: list[Path], out_dir: Path, benchmarks: Path | None, methods: list[str] | None = None,
-           size: tuple[int, int] | None = None, frames: int | None = None, gt_samples: int | None = None,
-           progress: bool = True) -> str:
-    """Run every method on every stress case; write each run's reports under out_dir/<case>/, the
-    table to out_dir/stability.md and (if given) into the Stability section of `benchmarks`."""
-    from workbench import report as reports
+def load_sessions(paths: list[Path]) -> list[tuple[Path, Any]]:
+    """(path, Session) of every stress case: a bad file is an error before any case renders."""
     from workbench import session as sessions
+
+    return [(Path(p), sessions.load(p)) for p in paths]
+
+
+def report(paths: list[Path] | list[tuple[Path, Any]], out_dir: Path, benchmarks: Path | None,
+           methods: list[str] | None = None, size: tuple[int, int] | None = None, frames: int | None = None,
+           gt_samples: int | None = None, progress: bool = True) -> str:
+    """Run every method on every stress case (paths, or (path, Session) pairs from load_sessions);
+    write each run's reports under out_dir/<case>/, the table to out_dir/stability.md and, only if
+    `benchmarks` names a file, into that file's Stability section."""
+    from workbench import report as reports
     from workbench.methods.amortized import AmortizedSupersampling
     from workbench.run import run
 
     rows: list[dict[str, Any]] = []
     device, (w, h), frames_run, gt = None, (0, 0), 0, 0
-    for p in paths:
-        s = sessions.load(p)
+    from workbench import session as sessions
+
+    cases = [c if isinstance(c, tuple) else (Path(c), None) for c in paths]
+    cases = [(p, s if s is not None else sessions.load(p)) for p, s in cases]  # all checked before any renders
+    for p, s in cases:
         s.methods = list(methods or all_methods())
         if size:
             s.size = size
@@ -417,7 +429,8 @@ def report(paths: list[Path], out_dir: Path, benchmarks: Path | None, methods: l
         frames_run, gt = s.frames, s.gt_samples
     header = (f"Every method on every stress case (sessions/stress/): {w}×{h}, {frames_run} frames, PSNR "
               f"on every frame against {gt}-sample ground truth, device {device}. "
-              f"Regenerate with `workbench stability` (writes this section and out/stability/<case>/). "
+              f"Regenerate with `workbench stability --benchmarks-md BENCHMARKS.md` (writes out/stability/ and "
+              f"this section). "
               f"PSNR mean: per-frame PSNR capped at {PSNR_CAP:g} dB (background-only frames are identical). "
               f"Recovery: frames after an event until the PSNR (running median of 3) stays within "
               f"{RECOVERY_DB:g} dB of the method's steady state (median of the last third of the frames before "
