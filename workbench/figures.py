@@ -533,6 +533,8 @@ def _sweep(cfg: Config, progress: Progress, session_name: str, param: str, value
         gt_sigma = _blur_sigma(refs[t_last], blur_refs, mask)
     progress.step(f"{label} ground truth", _sweep_gt_cost(cfg, w, h, need, blur_fit))
     params = dict(s.params.get("amortized", {}))
+    if param == "tau_e":  # Fig. 10 is the paper's residual: the colour buffers (the relit default has no τ_ε)
+        params.setdefault("shading", "paper")
     rows, shots = [], {}
     for value in values:
         params[param] = value
