@@ -462,11 +462,8 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
                      int width, int height, int i_t, float depth_tol, int has_buffer,
                      __global float4* rw_b_tilde, __global float4* rw_f_tilde,
                      __global uchar* rw_fail, __global float4* rw_aux,
-                     __global char4* rw_residual_ring, int ring_slot
-#ifdef RELIGHT
-                     , __global const float* r_shininess, __global float4* rw_b_tilde2
-#endif
-                     ) {
+                     __global char4* rw_residual_ring, int ring_slot,
+                     __global const float* r_shininess, __global float4* rw_b_tilde2) {  // RELIGHT only
     int xb = get_global_id(0) * NL, y = get_global_id(1);
     if (xb >= width) return;
     int nvalid = fm_imin(NL, width - xb);

@@ -123,12 +123,9 @@ __kernel void update(__global const float4* r_sample,
                      __global const float* r_eps_hat, float tau_e,
                      int width, int height, int i_t, int has_buffer,
                      __global half* rw_buffers, __global uchar* rw_n_next, __global float* rw_color,
-                     __global float* rw_alpha, __global uchar* rw_evals
-#ifdef RELIGHT
-                     , __global const float4* r_sample_static, __global const float4* r_b_tilde2,
-                     __global const float4* r_extra_static
-#endif
-                     ) {
+                     __global float* rw_alpha, __global uchar* rw_evals,
+                     __global const float4* r_sample_static, __global const float4* r_b_tilde2,
+                     __global const float4* r_extra_static) {  // RELIGHT only (else one dummy float4 each)
     int xb = get_global_id(0) * NL, y = get_global_id(1);
     if (xb >= width) return;
     int nvalid = fm_imin(NL, width - xb);

@@ -97,8 +97,8 @@ class AmortizedSupersampling(Method):
         # b_0..b_3 planes: rgb + depth_view; relit: albedo + depth_view, then 4 planes of normal + ks
         self.buffers = g.zeros(((2 * K if self.relight else K) * n * 4,), np.float16)
         self.n_buf = [g.zeros((n,), np.uint8), g.zeros((n,), np.uint8)]  # N ping-pong
-        self.static = g.empty((2 * n, 4) if self.relight else (1, 4), np.float32)  # the sample's static layer
-        self.b_tilde2 = g.empty((n, 4) if self.relight else (1, 4), np.float32)  # b~'s normal + ks
+        self.static = g.zeros((2 * n, 4) if self.relight else (1, 4), np.float32)  # the sample's static layer
+        self.b_tilde2 = g.zeros((n, 4) if self.relight else (1, 4), np.float32)  # b~'s normal + ks
         self.ring = g.zeros((n, 4), np.int8) if self.dynamic else g.zeros((1, 4), np.int8)
         self.eps_hat = g.zeros((n,), np.float32) if self.dynamic else g.zeros((1,), np.float32)
         # Per-frame scratch (not state: nothing in it survives to the next frame).
@@ -174,7 +174,7 @@ class AmortizedSupersampling(Method):
         g.run("gather", k_gather, (-(-w // 8), h), surf_c.p_obj, surf_c.n_obj, surf_q.p_obj, surf_q.n_obj, sample, frames,
               lanes, self.buffers, n_prev, np.int32(w), np.int32(h), np.int32(i), np.float32(self.params["depth_tol"]),
               np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail, self.aux, self.ring, np.int32(t % K),
-              *((r.d_shininess, self.b_tilde2) if self.relight else ()))
+              r.d_shininess, self.b_tilde2)
 
         # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
         extra, extra_base, extra_static = self._adaptive_samples(t)
@@ -188,7 +188,7 @@ class AmortizedSupersampling(Method):
         g.run("update", k_update, (-(-w // 8), h), sample, self.b_tilde, self.f_tilde, self.fail, self.aux,
               extra, extra_base, sl, np.int32(n_v), self.eps_hat, np.float32(self.params["tau_e"]), np.int32(w),
               np.int32(h), np.int32(i), np.int32(has_buffer), self.buffers, n_next, self.color, self.alpha, self.evals,
-              *((self.static, self.b_tilde2, extra_static) if self.relight else ()))
+              self.static, self.b_tilde2, extra_static)
         self.n_buf.reverse()
         self.tau[i] = t
         if self.params["adaptive"] == "on":
