@@ -29,7 +29,7 @@ def _apply_overrides(s, args: argparse.Namespace) -> None:
     from workbench import session as sessions
     from workbench.render import check_size
 
-    if args.size:
+    if args.size is not None:  # --size= (empty) is not WxH either
         s.size = _size(args.size)
         check_size(*s.size, field="--size")
     for opt, attr in (("frames", "frames"), ("quality_every", "quality_every"), ("gt_samples", "gt_samples"),
@@ -37,7 +37,7 @@ def _apply_overrides(s, args: argparse.Namespace) -> None:
         v = getattr(args, opt, None)
         if v is not None:
             setattr(s, attr, sessions.check_setting(opt, v, field="--" + opt.replace("_", "-")))
-    if args.methods:
+    if args.methods is not None:
         s.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
         sessions.check_methods(s.methods, s.params, None, "--methods")
 
@@ -178,12 +178,12 @@ def cmd_stability(args: argparse.Namespace) -> int:
         raise WorkbenchError("no stress sessions found", field="sessions")
     out = _check_out(args.out)
     bench_md = _check_benchmarks_md(args.benchmarks_md) if args.benchmarks_md else None
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods else None
-    if methods:
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods is not None else None
+    if methods is not None:
         from workbench import session as sessions
 
         sessions.check_methods(methods, {}, None, "--methods")
-    size = _size(args.size) if args.size else None
+    size = _size(args.size) if args.size is not None else None
     if size:
         from workbench.render import check_size
 
@@ -351,7 +351,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
     from workbench import figures
 
     only = figures.parse_only(args.only)
-    size = _size(args.size) if args.size else None
+    size = _size(args.size) if args.size is not None else None
     if size:
         from workbench.render import check_size
 

@@ -44,6 +44,7 @@ import json
 import math
 import os
 import re
+import struct
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -267,34 +268,140 @@ def _count_listed_faces(path: Path, lines: list[bytes], n_faces: int, n_vertices
     return FaceCount(*counts)
 
 
+PLY_TYPES = {"char": "b", "int8": "b", "uchar": "B", "uint8": "B", "short": "h", "int16": "h", "ushort": "H",
+             "uint16": "H", "int": "i", "int32": "i", "uint": "I", "uint32": "I", "float": "f", "float32": "f",
+             "double": "d", "float64": "d"}
+
+
 def _count_ply(path: Path) -> FaceCount | None:
+    """A PLY's faces, walked as its reader walks them: ASCII token by token (not line by line), binary
+    record by record. Every face's vertex count and indices are checked here: Open3D's reader reads
+    past its vertices on an index out of range, and crashes on a face of no vertices."""
     with open(path, "rb") as fh:
         data = fh.read()
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         return None  # Open3D's reader says what is wrong
-    body = data[end + len(b"end_header"):].lstrip(b"\r\n")
-    fmt, elements = b"", []  # (name, count, first property is a list)
+    body = end + len(b"end_header")
+    body += 2 if data[body : body + 2] == b"\r\n" else 1
+    fmt, elements = b"", []  # [name, count, [(type, name) or (count type, item type, name)]]
     for line in data[:end].splitlines():
         tok = line.split()
         if tok[:1] == [b"format"] and len(tok) > 1:
             fmt = tok[1]
-        elif tok[:1] == [b"element"] and len(tok) == 3 and tok[2].isdigit():
-            elements.append([tok[1], int(tok[2]), None])
-        elif tok[:1] == [b"property"] and elements and elements[-1][2] is None:
-            elements[-1][2] = len(tok) > 1 and tok[1] == b"list"
-    before = 0
+        elif tok[:1] == [b"element"] and len(tok) == 3:
+            try:
+                elements.append([tok[1], int(tok[2]), []])
+            except ValueError:
+                return None
+        elif tok[:1] == [b"property"] and elements:
+            types = [t.decode(errors="replace") for t in (tok[2:-1] if tok[1:2] == [b"list"] else tok[1:-1])]
+            if len(types) != (2 if tok[1:2] == [b"list"] else 1) or any(t not in PLY_TYPES for t in types):
+                return None
+            elements[-1][2].append((*types, tok[-1]))
+    if fmt not in (b"ascii", b"binary_little_endian", b"binary_big_endian"):
+        return None
     n_vertices = next((n for name, n, _ in elements if name == b"vertex"), 0)
-    for name, n, listed in elements:
+    normals = any(p[-1] == b"nx" for name, _, props in elements if name == b"vertex" for p in props)
+    walk = _walk_ply_ascii if fmt == b"ascii" else _walk_ply_binary
+    fc = walk(path, data, body, elements, n_vertices, "<" if fmt == b"binary_little_endian" else ">")
+    if fc is not None:
+        fc.declares_normals = normals
+    return fc
+
+
+def _face_refs(props: list) -> int | None:
+    """Which property of a face element is its vertex list (the first list)."""
+    return next((i for i, p in enumerate(props) if len(p) == 3), None)
+
+
+def _walk_ply_ascii(path: Path, data: bytes, body: int, elements: list, n_vertices: int, _: str) -> FaceCount | None:
+    tok = data[body:].split()
+    pos, counts = 0, [0, 0, 0]
+    try:
+        for name, n, props in elements:
+            which = _face_refs(props) if name == b"face" else None
+            if which is None and all(len(p) == 2 for p in props):
+                pos += n * len(props)
+                continue
+            for f in range(n):
+                for i, p in enumerate(props):
+                    if len(p) == 2:
+                        pos += 1
+                        continue
+                    k = int(tok[pos])
+                    refs = [_index(t) for t in tok[pos + 1 : pos + 1 + max(k, 0)]]
+                    if i == which:
+                        if len(refs) < k:
+                            raise IndexError
+                        _polygon(refs, counts, f, path)
+                        _check_range(path, f, refs, 0, n_vertices)
+                    pos += 1 + max(k, 0)
+            if name == b"face":
+                break
+        if pos > len(tok):
+            raise IndexError
+    except (IndexError, ValueError):
+        raise WorkbenchError(f"mesh file '{path}' declares {_faces(elements)} faces but holds {counts[0]}") from None
+    return FaceCount(*counts)
+
+
+def _walk_ply_binary(path: Path, data: bytes, body: int, elements: list, n_vertices: int,
+                     order: str) -> FaceCount | None:
+    size = {t: struct.calcsize(order + c) for t, c in PLY_TYPES.items()}
+    pos, counts = body, [0, 0, 0]
+    short = WorkbenchError(f"mesh file '{path}' declares {_faces(elements)} faces but holds fewer")
+    for name, n, props in elements:
+        which = _face_refs(props) if name == b"face" else None
+        if which is None and all(len(p) == 2 for p in props):
+            pos += n * sum(size[p[0]] for p in props)
+            continue
+        if which is not None and len(props) == 1:  # the usual face element: one list per face; vectorised
+            ct, it, _ = props[0]
+            if pos + size[ct] > len(data) and n:
+                raise short
+            k0 = struct.unpack_from(order + PLY_TYPES[ct], data, pos)[0] if n else 0
+            stride = size[ct] + max(k0, 0) * size[it]
+            if n and pos + n * stride <= len(data):
+                rows = np.frombuffer(data, np.uint8, n * stride, pos).reshape(n, stride)
+                k = rows[:, : size[ct]].copy().view(np.dtype(order + PLY_TYPES[ct])).ravel()
+                if np.all(k == k0):
+                    idx = rows[:, size[ct]:].copy().view(np.dtype(order + PLY_TYPES[it])).reshape(n, max(k0, 0))
+                    if k0 < 3:
+                        raise WorkbenchError(f"mesh file '{path}': face 1 has {k0} vertices (a face needs at least 3)")
+                    bad = (idx < 0) | (idx >= n_vertices)
+                    if bad.any():
+                        f = int(np.argmax(bad.any(axis=1)))
+                        raise WorkbenchError(f"mesh file '{path}': face {f + 1} refers to vertex {int(idx[bad][0])}, "
+                                             f"but the file has {n_vertices} vertices")
+                    srt = np.sort(idx, axis=1)
+                    distinct = 1 + (np.diff(srt, axis=1) != 0).sum(axis=1)
+                    return FaceCount(n, int(np.maximum(distinct - 2, 0).sum()), n * (k0 - 2))
+        for f in range(n):  # any other layout: record by record
+            for i, p in enumerate(props):
+                if len(p) == 2:
+                    pos += size[p[0]]
+                    continue
+                if pos + size[p[0]] > len(data):
+                    raise short
+                k = struct.unpack_from(order + PLY_TYPES[p[0]], data, pos)[0]
+                pos += size[p[0]]
+                if pos + max(k, 0) * size[p[1]] > len(data):
+                    raise short
+                if i == which:
+                    refs = list(struct.unpack_from(f"{order}{max(k, 0)}{PLY_TYPES[p[1]]}", data, pos))
+                    _polygon(refs, counts, f, path)
+                    _check_range(path, f, refs, 0, n_vertices)
+                pos += max(k, 0) * size[p[1]]
         if name == b"face":
-            normals = b"property float nx" in data[:end] or b"property double nx" in data[:end]
-            if fmt != b"ascii" or not listed:  # binary: its face records are counted, not their vertices
-                return FaceCount(n, n, 10 ** 18, normals)
-            fc = _count_listed_faces(path, body.splitlines()[before:], n, n_vertices)
-            fc.declares_normals = normals
-            return fc
-        before += n
-    return FaceCount(0, 0, 0)
+            break
+    if pos > len(data):
+        raise short
+    return FaceCount(*counts)
+
+
+def _faces(elements: list) -> int:
+    return next((n for name, n, _ in elements if name == b"face"), 0)
 
 
 def _count_off(path: Path) -> FaceCount | None:
