@@ -786,7 +786,7 @@ def test_fuzzed_refused_options(tmp_path_factory, capsys):
 
 @slow
 def test_fuzzed_refused_options_slow(tmp_path_factory, capsys):
-    cli_refused_fuzz(tmp_path_factory, capsys, 300, 8)
+    cli_refused_fuzz(tmp_path_factory, capsys, 550, 8)
 
 
 # }}}
