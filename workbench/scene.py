@@ -610,7 +610,7 @@ def load_mesh(spec: str, tbl: Table, base: Path | None) -> Mesh:
         if not path.exists():
             raise WorkbenchError(f"mesh file '{path}' not found", file=tbl.file, field=tbl.path("mesh"))
         v, f = read_mesh_file(path, tbl)
-        what = f"mesh file '{path}':"
+        what = f"mesh file '{path}'"
         m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f))
     if not np.all(np.isfinite(v)):
         raise WorkbenchError("mesh has non-finite vertices", file=tbl.file, field=tbl.path("mesh"))
@@ -619,7 +619,8 @@ def load_mesh(spec: str, tbl: Table, base: Path | None) -> Mesh:
         sizes = {"plane": ["size"], "box": ["size"], "lathe": ["profile"]}.get(spec,
                                                                                 ["radius", "height", "tube_radius"])
         key = next((k for k in sizes if spec in PRIMITIVES and tbl.has(k)), "mesh")
-        raise WorkbenchError(f"{what} coordinates reach {extent:.3g} (at most {MAX_MESH_COORD:g})", file=tbl.file,
+        raise WorkbenchError(f"{what}{':' if what != 'mesh' else ''} coordinates reach {extent:.3g} "
+                             f"(at most {MAX_MESH_COORD:g})", file=tbl.file,
                              field=tbl.path(key))
     # Degenerate (zero-area) triangles are dropped: they can never be hit and their normal is undefined.
     area2 = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
