@@ -16,10 +16,10 @@ Per session:
   that a worker process can be sent (its ms are then not interleaved with the others').
 
 Writes, each file atomically: bench.csv and bench.md (one row per session and setting: PSNR,
-SSIM, flicker, ms per frame as the sum of the passes and as wall time, ms per pass, evaluations
+SSIM, ꟻLIP (mean and worst frame), flicker, temporal error and lag, ms per frame as the sum of the passes and as wall time, ms per pass, evaluations
 and rays per pixel, bytes of state kept between frames and of device memory held in total, ratios to `noaa` and `ss4` of the same run, the bars), one
 chart per session (`<session>_chart.png`: PSNR against ms per frame and against evaluations per
-pixel, Pareto front), and per session `<session>/summary.json` and `frames.csv`. The profile
+pixel, Pareto front) and beside it `<session>_flip_chart.png` (ꟻLIP against ms per frame, Pareto front), and per session `<session>/summary.json` and `frames.csv`. The profile
 (share of each pass in the amortized and ss4 frames) and the shader evaluation rate
 (`workbench.kernel_rate`) are sections of bench.md; `workbench bench --profile` writes them alone
 (profile.md, profile.csv), without ground truth, in seconds.
@@ -196,6 +196,10 @@ def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
             "psnr": _fmean([r.psnr for r in first]), "psnr_min": min((r.psnr for r in first if r.psnr is not None),
                                                                     default=None),
             "ssim": _fmean([r.ssim for r in first]), "flicker": _fmean([r.flicker for r in first]),
+            "flip": _fmean([r.flip for r in first]),
+            "flip_max": max((r.flip for r in first if r.flip is not None), default=None),
+            "temporal_error": _fmean([r.temporal_error for r in first]),
+            "lag_frames": _fmean([r.lag_frames for r in first]),
             "ms_per_frame": statistics.median(ms_runs), "ms_min_run": min(ms_runs), "ms_max_run": max(ms_runs),
             "wall_ms_per_frame": statistics.median(wall_runs),
             "evals_per_pixel": statistics.fmean(r.evals_mean for r in first),
@@ -332,7 +336,7 @@ def bars(rows: list[dict[str, Any]]) -> list[str]:
 # {{{ tables and charts
 
 TABLE = [("session", "session"), ("method", "setting"), ("psnr", "PSNR dB"), ("ssim", "SSIM"),
-         ("flicker", "flicker"), ("ms_per_frame", "ms/frame"), ("wall_ms_per_frame", "wall ms"),
+         ("flip", "FLIP"), ("flicker", "flicker"), ("ms_per_frame", "ms/frame"), ("wall_ms_per_frame", "wall ms"),
          ("ms_vs_noaa", "× noaa"), ("ms_vs_ss4", "× ss4"), ("evals_per_pixel", "evals/px"),
          ("rays_per_pixel", "rays/px"), ("state_bytes_per_pixel", "state B/px"),
          ("device_bytes_per_pixel", "device B/px")]
@@ -465,6 +469,53 @@ def chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
     return data
 
 
+def flip_chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
+    """ꟻLIP (lower is better) against ms per frame (log), beside chart_png's PSNR: one point per
+    method and setting, coloured by method, the session's own settings ringed and named, the
+    Pareto front (no other setting both cheaper and of lower ꟻLIP) drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import LogLocator, ScalarFormatter
+
+    rows = [r for r in rows if r.get("flip") is not None and math.isfinite(r["flip"])]
+    fig, ax = plt.subplots(figsize=(6.2, 4.6))
+    pts = [(r["ms_per_frame"], r["flip"]) for r in rows]
+    front = pareto([(x, -y) for x, y in pts])
+    ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "k--", lw=1, zorder=1, label="Pareto front")
+    seen = set()
+    for r, (x, y) in zip(rows, pts):
+        key = "ss" if _is_stratified(r["key"]) else r["key"]
+        ax.scatter([x], [y], s=46 if r["default"] else 16, color=_color(r["key"]), zorder=4 if r["default"] else 3,
+                   edgecolors="k" if r["default"] else "none", linewidths=0.8,
+                   label=(key if key != "ss" else "ssN") if key not in seen else None)
+        seen.add(key)
+    ax.set_xscale("log")
+    ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.margins(x=0.08, y=0.08)
+    ax.autoscale_view()
+    placed: list[tuple[float, float]] = []
+    for r, (x, y) in sorted(zip(rows, pts), key=lambda rp: not rp[0]["default"]):
+        if any(_near((x, y), q, ax) for q in placed):
+            continue
+        placed.append((x, y))
+        text = r["method"] if r["default"] else r["method"].split(" ", 1)[1]
+        ax.annotate(text, (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7 if r["default"] else 6,
+                    color="k" if r["default"] else "0.35")
+    ax.set_xlabel("ms per frame (log)")
+    ax.set_ylabel("FLIP (mean, LDR; lower is better)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(f"{name}: FLIP against cost", fontsize=10)
+    fig.tight_layout()
+    data = report._png(fig)
+    plt.close(fig)
+    return data
+
+
 def _knob_value(r: dict[str, Any], knob: str) -> float:
     for part in str(r["params"] or "").split():
         k, _, v = part.partition("=")
@@ -522,6 +573,7 @@ def bench(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool = T
         session_rows = bench_rows(sb)
         _write_session(out_dir, sb)
         files[f"{name}_chart.png"] = chart_png(name, session_rows)
+        files[f"{name}_flip_chart.png"] = flip_chart_png(name, session_rows)
         rows += session_rows
         if rate and rate_result is None:
             from workbench.kernel_rate import shader_rate

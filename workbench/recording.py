@@ -9,7 +9,8 @@ Layout (one zarr group, a folder):
     <method>/metrics          (frames, 7) float64: ms, evals mean, evals max, rays per pixel,
                               PSNR, SSIM, flicker (NaN where not measured)
     <method>/passes/metrics   (frames, P) float64: ms per pass, in the order attrs["passes"][method]
-    groundtruth/color         (frames, H, W, 3) float32, on the quality frames (NaN elsewhere)
+    groundtruth/color         (frames, H, W, 3) float32, on the quality frames and the frame before
+                              each (NaN elsewhere)
 
 zarr's LocalStore writes every chunk and every attribute update to a temp file and renames it,
 and `frames_done` is raised only after a frame's chunks are written: a recording killed mid-way
@@ -225,12 +226,41 @@ def replay_result(rec: Recording) -> Any:
             rows.append(FrameRow(m, t, v["ms"], v["evals_mean"], v["evals_max"], v["rays_per_pixel"], v["psnr"],
                                  v["ssim"], v["flicker"], rec.passes(m, t)))
     qf = list(a["quality_frames"])
+    _measure_from_images(rec, rows, qf)
     showcase_t = qf[-1]
     showcase = {m: rec.color(m, showcase_t) for m in rec.methods}
     showcase["groundtruth"] = np.asarray(rec.root["groundtruth/color"][showcase_t - rec.start])
     device = {m: int(v) for m, v in a.get("device_bytes", {}).items() if m in rec.methods}
     return RunResult(s, a["device"], rows, {m: int(a["state_bytes"][m]) for m in rec.methods}, qf, showcase,
                      showcase_t, None, {m: rec.maps(m, showcase_t) for m in rec.methods}, device_bytes=device)
+
+
+def _groundtruth(rec: Recording, t: int) -> np.ndarray | None:
+    """The recorded ground truth of frame t (None where it was not rendered: NaN in the store)."""
+    i = t - rec.start
+    if "groundtruth/color" not in rec.root or not 0 <= i < rec.attrs["frames"]:
+        return None
+    img = np.asarray(rec.root["groundtruth/color"][i])
+    return None if np.isnan(img).any() else img
+
+
+def _measure_from_images(rec: Recording, rows: list[Any], quality: list[int]) -> None:
+    """ꟻLIP, temporal error and lag of the replayed rows, from the recorded colours and ground truth
+    (the metrics array of format 1 holds neither); temporal ones where the frame before was recorded."""
+    from workbench import flip, metrics
+
+    gts: dict[int, np.ndarray | None] = {}
+    gt = lambda t: gts[t] if t in gts else gts.setdefault(t, _groundtruth(rec, t))  # noqa: E731
+    for row in rows:
+        t = row.frame
+        if t not in quality or gt(t) is None:
+            continue
+        now = rec.color(row.method, t)
+        row.flip = flip.flip(gt(t), now)
+        if t - 1 >= rec.start and gt(t - 1) is not None:
+            prev = rec.color(row.method, t - 1)
+            row.temporal_error = metrics.temporal_error(gt(t - 1), gt(t), prev, now)
+            row.lag_frames = metrics.lag_frames(now, gt(t), gt(t - 1))
 
 
 def replay_session(rec: Recording) -> Any:

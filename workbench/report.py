@@ -49,13 +49,14 @@ def frames_csv(result: RunResult) -> bytes:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["method", "frame", "psnr", "ssim", "flicker", "ms_per_frame", "evals_per_pixel_mean",
                 "evals_per_pixel_max", "rays_per_pixel", "state_bytes", "device_bytes"]
-               + [f"ms_{p}" for p in passes])
+               + [f"ms_{p}" for p in passes] + ["flip", "temporal_error", "lag_frames"])
     fmt = lambda v: "" if v is None else f"{v:.6g}"  # noqa: E731
     for r in result.rows:
         w.writerow([r.method, r.frame, fmt(r.psnr), fmt(r.ssim), fmt(r.flicker), fmt(r.ms), fmt(r.evals_mean),
                     fmt(r.evals_max), fmt(r.rays_per_pixel), result.state_bytes[r.method],
                     result.device_bytes.get(r.method, "")]
-                   + [fmt(r.passes.get(p)) for p in passes])
+                   + [fmt(r.passes.get(p)) for p in passes]
+                   + [fmt(r.flip), fmt(r.temporal_error), fmt(r.lag_frames)])
     return buf.getvalue().encode()
 
 

@@ -2,8 +2,9 @@
 
 Frames are rendered in one process, frame by frame, every method in turn (alternating order),
 each method keeping its own history.
-Quality (PSNR, SSIM, flicker) is measured on the frames t with (t - start) % quality_every == 0,
-the same frames for every method; cost (ms per pass, evaluations and rays per pixel, memory)
+Quality (PSNR, SSIM, ꟻLIP, flicker) is measured on the frames t with (t - start) % quality_every == 0,
+the same frames for every method; temporal error and lag (workbench/metrics.py) on the pairs
+(t - 1, t) of those frames, the ground truth of t - 1 rendered for them; cost (ms per pass, evaluations and rays per pixel, memory)
 on every frame. Memory is two figures per method: `state_bytes`, the state it carries from frame
 to frame, and `device_bytes`, all the device memory it holds (state and per-frame buffers, the
 most over the frames); the renderer's own buffers, shared by all methods, are
@@ -22,7 +23,7 @@ from typing import Any, Callable
 import numpy as np
 from tqdm import tqdm
 
-from workbench import metrics, stability
+from workbench import flip, metrics, stability
 from workbench.errors import WorkbenchError
 from workbench.groundtruth import GroundTruth
 from workbench.methods import FrameOutput, Method, make_method
@@ -45,6 +46,9 @@ class FrameRow:
     wall_ms: float | None = None  # the whole render(t) call on the host, passes and host work alike
     error_region: int | None = None  # pixels of the largest region with |error| > threshold (stability.py)
     extra_evals: float | None = None  # share of the eval map's evaluations that are extra (§5.3)
+    flip: float | None = None  # mean ꟻLIP error against ground truth (workbench/flip.py), quality frames
+    temporal_error: float | None = None  # metrics.temporal_error on (t - 1, t), every quality frame after the first
+    lag_frames: float | None = None  # metrics.lag_frames on (t - 1, t), as temporal_error
 
 
 @dataclass
@@ -89,6 +93,9 @@ class RunResult:
             q = [r.psnr for r in rows if r.psnr is not None]
             qs = [r.ssim for r in rows if r.ssim is not None]
             fl = [r.flicker for r in rows if r.flicker is not None]
+            fq = [r.flip for r in rows if r.flip is not None]
+            te = [r.temporal_error for r in rows if r.temporal_error is not None]
+            lag = [r.lag_frames for r in rows if r.lag_frames is not None]
             passes: dict[str, list[float]] = {}
             for r in rows:
                 for name, ms in r.passes.items():
@@ -107,6 +114,11 @@ class RunResult:
                 "device_bytes": self.device_bytes.get(key),
                 "params": _jsonable(params.get(key) or {}),
                 "stability": stability.method_summary(rows, events, s.start + s.frames),
+                "flip_mean": _mean(fq),
+                "flip_max": max(fq) if fq else None,
+                "temporal_error_mean": _mean(te),
+                "temporal_error_max": max(te) if te else None,
+                "lag_frames_mean": _mean(lag),
             }
         return out
 
@@ -170,7 +182,9 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
     r = renderer or Renderer(session.scene, w, h)
     qf = quality_frames(session)
     measured = set(qf)
-    gt_frames = sorted(measured | ({t - 1 for t in qf if t - 1 >= session.start} if flicker_pairs else set()))
+    # The frame before each quality frame too: temporal error and lag are measured on (t - 1, t) in
+    # every run; flicker only where `flicker_pairs` asks for it (or t - 1 is measured itself).
+    gt_frames = sorted(measured | {t - 1 for t in qf if t - 1 >= session.start})
     gt = GroundTruth(r, samples=session.gt_samples, seed=session.seed)
     showcase_t = qf[-1]
     rows: list[FrameRow] = []
@@ -236,9 +250,13 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
                 row.psnr = metrics.psnr(refs[t], out.color)
                 row.ssim = metrics.ssim(refs[t], out.color)
                 row.error_region = stability.largest_error_region(refs[t], out.color).area
+                row.flip = flip.flip(refs[t], out.color)
                 p = prev.get(key)
                 if p is not None and p[0] == t - 1 and (t - 1) in refs:
-                    row.flicker = metrics.flicker(refs[t - 1], refs[t], p[1], out.color)
+                    if flicker_pairs or (t - 1) in measured:
+                        row.flicker = metrics.flicker(refs[t - 1], refs[t], p[1], out.color)
+                    row.temporal_error = metrics.temporal_error(refs[t - 1], refs[t], p[1], out.color)
+                    row.lag_frames = metrics.lag_frames(out.color, refs[t], refs[t - 1])
             prev[key] = (t, out.color)
             if out.device_bytes is not None:
                 device[key] = max(device.get(key, 0), out.device_bytes)
