@@ -37,6 +37,9 @@ def _apply_overrides(s, args: argparse.Namespace) -> None:
         v = getattr(args, opt, None)
         if v is not None:
             setattr(s, attr, sessions.check_setting(opt, v, field="--" + opt.replace("_", "-")))
+    from workbench import plugins
+
+    plugins.attach(s, getattr(args, "plugin_paths", []))  # --plugin files travel with the session
     if args.methods is not None:
         s.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
         sessions.check_methods(s.methods, s.params, None, "--methods")
@@ -119,6 +122,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         rec_path = Path(args.record)
         session_data = s.to_dict(rec_path.parent) if s.scene_path is not None else {}
+        if s.plugins and not session_data:  # a scene file alone: the plugin files still travel (replay)
+            from workbench.plugins import relative
+
+            session_data = {"session": {"plugins": relative(s.plugins, rec_path.parent)}}
         device = gpu.device_name
         recorder = Recorder(rec_path, session_data, s.size, s.frames, s.start, device, s.methods, quality_frames(s),
                             s.scene.name)
@@ -127,6 +134,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         result = run(s, progress=not args.quiet, sweep_jittered=args.sweep_jittered,
                      on_row=on_row, on_gt=recorder.add_groundtruth if recorder is not None else None,
                      client=client)
+    except WorkbenchError:
+        if recorder is not None:  # bad input found while rendering (a plugin's outputs): nothing half-written
+            import shutil
+
+            shutil.rmtree(recorder.path, ignore_errors=True)
+        raise
     except KeyboardInterrupt:
         if recorder is not None:
             from workbench.recording import Recording
@@ -461,6 +474,9 @@ def build_parser() -> argparse.ArgumentParser:
     f.set_defaults(func=cmd_figures)
     d = sub.add_parser("devices", help="list the OpenCL platforms and devices, with the name --device takes")
     d.set_defaults(func=cmd_devices)
+    for parser in sub.choices.values():
+        parser.add_argument("--plugin", action="append", default=[], metavar="FILE.py",
+                            help="load user methods (Method subclasses) from this Python file; repeatable")
     return ap
 
 
@@ -476,6 +492,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:  # --help (0), or argparse's one-line error (2): an exit code, as for every error
         return exc.code if isinstance(exc.code, int) else 2
     try:
+        _load_plugins(args)
         return args.func(args)
     except WorkbenchError as exc:
         print(f"workbench: error: {exc}", file=sys.stderr)
@@ -495,6 +512,15 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"workbench: error: {line}", file=sys.stderr)
         return 2
+
+
+def _load_plugins(args: argparse.Namespace) -> None:
+    """The installed packages' methods (entry points), then every --plugin file (workbench/plugins.py)."""
+    from workbench import plugins
+
+    if plugins.entry_points():
+        plugins.load_entry_points()
+    args.plugin_paths = plugins.load_files(args.plugin, field="--plugin")
 
 
 def _device_failure(exc: BaseException) -> str | None:

@@ -119,6 +119,7 @@ def session_spec(session) -> dict[str, Any]:
         "methods": list(session.methods), "params": {k: dict(v) for k, v in session.params.items()},
         "seed": session.seed, "quality_every": session.quality_every, "quality_start": session.quality_start,
         "gt_samples": session.gt_samples, "name": session.name,
+        "plugins": [str(p) for p in getattr(session, "plugins", [])],  # user method files (same paths there)
     }
 
 
@@ -127,6 +128,9 @@ def session_from_spec(spec: dict[str, Any]):
     from workbench.scene import Scene
     from workbench.session import Session
 
+    from workbench.plugins import load_files
+
+    plugins = load_files(spec.get("plugins", []), field="plugins")
     f = spec["scene_file"]
     scene = Scene.from_dict(spec["scene"], file=Path(f) if f else "<dict>", base=Path(f).parent if f else None)
     if scene.digest() != spec["scene_digest"]:
@@ -135,7 +139,7 @@ def session_from_spec(spec: dict[str, Any]):
     return Session(scene=scene, size=tuple(spec["size"]), start=spec["start"], frames=spec["frames"],
                    methods=list(spec["methods"]), params={k: dict(v) for k, v in spec["params"].items()},
                    seed=spec["seed"], quality_every=spec["quality_every"], quality_start=spec["quality_start"],
-                   gt_samples=spec["gt_samples"], source=f, name=spec["name"])
+                   gt_samples=spec["gt_samples"], source=f, name=spec["name"], plugins=plugins)
 
 
 def _spec_key(spec: dict[str, Any]) -> str:

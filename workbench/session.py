@@ -10,6 +10,7 @@
     quality_every = 4                # PSNR/SSIM every 4th frame (the same frames for every method)
     quality_start = 0                # first measured frame (default: start); later skips start-up
     gt_samples = 256
+    plugins = ["my_method.py"]       # optional: user methods (workbench/plugins.py), relative to this file
 
     [camera]                          # optional: replaces the scene's camera path
     ...
@@ -75,6 +76,7 @@ class Session:
     camera: dict[str, Any] | None = None  # the [camera] override table, if any
     name: str | None = None
     description: str | None = None
+    plugins: list[Path] = field(default_factory=list)  # user method files (resolved), loaded before the methods
 
     def to_dict(self, base: Path) -> dict[str, Any]:
         """The session as file data, with the scene path relative to `base` (the session's folder)."""
@@ -91,6 +93,10 @@ class Session:
                      "gt_samples": self.gt_samples})
         if self.quality_start is not None:
             head["quality_start"] = self.quality_start
+        if self.plugins:
+            from workbench.plugins import relative
+
+            head["plugins"] = relative(self.plugins, base)
         out: dict[str, Any] = {"session": head}
         if self.camera is not None:
             out["camera"] = self.camera
@@ -136,11 +142,12 @@ def load(path: str | Path) -> Session:
     root.reject_unknown({"session", "camera", "params"})
     s = root.table("session")
     s.reject_unknown({"version", "scene", "size", "frames", "start", "methods", "seed", "quality_every",
-                      "quality_start", "gt_samples", "name", "description"})
+                      "quality_start", "gt_samples", "name", "description", "plugins"})
     version = s.int("version")
     if version != SESSION_VERSION:
         raise WorkbenchError(f"unsupported session version {version} (this workbench reads {SESSION_VERSION})",
                              file=p, field="session.version")
+    plugin_files = _plugins(data["session"].get("plugins", []), p)  # before the methods: they may name them
     scene_path = Path(s.str("scene"))
     if not scene_path.is_absolute():
         scene_path = p.parent / scene_path
@@ -185,4 +192,15 @@ def load(path: str | Path) -> Session:
         camera=dict(cam.data) if cam is not None else None,
         name=s.str("name", default=None) if s.has("name") else None,
         description=s.str("description", default=None) if s.has("description") else None,
+        plugins=plugin_files,
     )
+
+
+def _plugins(value: object, p: Path) -> list[Path]:
+    """[session] plugins: user method files, relative to the session file, loaded now."""
+    from workbench import plugins
+
+    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+        raise WorkbenchError("must be a list of Python file paths", file=p, field="session.plugins")
+    paths = [Path(v) if Path(v).is_absolute() else p.parent / v for v in value]
+    return plugins.load_files(paths, file=p, field="session.plugins")

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from workbench.gui.model import MAP_COLORMAPS, MAP_RANGES, MAP_VIEWS, WorkbenchModel
+from workbench.errors import WorkbenchError
+from workbench.gui.model import WorkbenchModel, map_style, method_maps
 from workbench.gui.views import FrameViews
 from workbench.session import Session
 
@@ -29,10 +30,13 @@ def scalar_bars(names: list[str]) -> dict[str, tuple[float, float, str]]:
     """Scalar bars for the map views, with the ranges and colour maps the model draws them in."""
     out = {}
     for name in names:
-        kind = name.rsplit(" ", 1)[-1]
-        if " " in name and kind in MAP_VIEWS:
-            lo, hi = MAP_RANGES[kind]
-            out[name] = (lo, hi, "eval" if kind == "eval" else MAP_COLORMAPS[kind])
+        key, _, kind = name.rpartition(" ")
+        try:
+            maps = method_maps(key) if key else []
+        except WorkbenchError:  # a view named "x y" that is not a method's map
+            maps = []
+        if kind in maps:
+            out[name] = map_style(key, kind)
     return out
 
 

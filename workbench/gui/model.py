@@ -39,12 +39,27 @@ def method_slots(methods: list[str]) -> list[str]:
     return slots
 
 
+def method_maps(key: str) -> list[str]:
+    """The maps of a method shown as views: the known ones (MAP_VIEWS), then a user method's own MAPS."""
+    from workbench.plugins import SOURCES
+
+    maps = method_class(key)[0].MAPS
+    return [m for m in MAP_VIEWS if m in maps] + ([m for m in maps if m not in MAP_VIEWS] if key in SOURCES else [])
+
+
+def map_style(key: str, name: str) -> tuple[float, float, str]:
+    """(lo, hi, colour map) of a map view; a user method's own maps: its MAP_RANGES, else [0, 1], viridis."""
+    if name in MAP_RANGES:
+        return (*MAP_RANGES[name], "eval" if name == "eval" else MAP_COLORMAPS[name])
+    lo, hi = getattr(method_class(key)[0], "MAP_RANGES", {}).get(name, (0.0, 1.0))
+    return float(lo), float(hi), "viridis"
+
+
 def view_names(methods: list[str]) -> list[str]:
     names = method_slots(methods) + ["groundtruth"]
     for k in methods:
         if not _is_ss(k):
-            cls = method_class(k)[0]
-            names += [f"{k} {m}" for m in MAP_VIEWS if m in cls.MAPS]
+            names += [f"{k} {m}" for m in method_maps(k)]
     return names + ["psnr"]
 
 
@@ -203,7 +218,7 @@ class WorkbenchModel:
         for view in method_slots(self.session.methods):
             k = self.key_of(view)
             o = self.outputs.get(k, {}).get(t)
-            maps = [f"{k} {m}" for m in MAP_VIEWS if m in method_class(k)[0].MAPS]
+            maps = [f"{k} {m}" for m in method_maps(k)]
             if o is None:
                 res[view] = (None, k)
                 for name in maps:
@@ -211,14 +226,14 @@ class WorkbenchModel:
                 continue
             img = o.color if not difference or ref is None else np.clip(0.5 + 4 * (o.color - ref), 0, 1)
             res[view] = (img, f"{k}  {o.ms_total:.0f} ms  {float(o.evals.mean()):.2f} evals/px" + memory_label(o))
-            for name in MAP_VIEWS:
+            for name in method_maps(k):
                 if name in o.maps:
                     m = o.maps[name]
-                    lo, hi = MAP_RANGES[name]
+                    lo, hi, cmap = map_style(k, name)
                     if name == "eval":
                         rgb = eval_map_rgb(m)
                     else:
-                        rgb = colormap_rgb(m.astype(np.float32), lo, hi, MAP_COLORMAPS[name])
+                        rgb = colormap_rgb(m.astype(np.float32), lo, hi, cmap)
                     res[f"{k} {name}"] = (rgb, f"{k} {name}  [{float(m.min()):.3g}, {float(m.max()):.3g}]")
         gt_label = f"ground truth ({self.session.gt_samples} spp)" + (" / difference x4" if difference else "")
         res["groundtruth"] = (ref, gt_label if ref is not None else "ground truth")

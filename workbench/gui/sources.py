@@ -78,8 +78,10 @@ def methods_loop(session: Session, cmds: Any, results: Any) -> None:
     """Render process: the session's methods, one (method, frame) at a time, commands read in between."""
     try:
         from workbench.methods import make_method
+        from workbench.plugins import load_session_plugins
         from workbench.render import Renderer
 
+        load_session_plugins(session)  # a spawned process: the session's user methods are imported here again
         r = Renderer(session.scene, *session.size)
         sched = Scheduler(session.start)
         methods: dict[str, Any] = {}

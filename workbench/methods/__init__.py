@@ -35,6 +35,10 @@ def method_class(key: str, file: object = None, field: str = "methods") -> tuple
         return Stratified, {"n": int(m.group(1))}
     if key in METHODS:
         return METHODS[key], {}
+    from workbench import plugins  # an installed package's method (entry point), loaded on first need
+
+    if plugins.load_entry_points() and key in METHODS:
+        return METHODS[key], {}
     known = ", ".join(sorted(METHODS) + ["ss2", "ss3", "ss4"])
     raise WorkbenchError(f"unknown method '{key}' (known: {known})", file=file, field=field)
 
