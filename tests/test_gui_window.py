@@ -306,3 +306,55 @@ def test_replay_screenshot_headless(tmp_path):
     assert np.abs(win[LABEL_PX:LABEL_PX + H, W:2 * W] - want).max() < 1.5 / 255
     assert main(["replay", str(tmp_path / "r.zarr"), "--screenshot", str(tmp_path / "x.png"), "--frame", "3"]) == 2
     assert not (tmp_path / "x.png").exists()
+
+
+def test_flip_view_toggles_beside_the_difference_and_exports_video(qtbot, window, tmp_path):
+    """F shows every method's ꟻLIP error map against the ground truth (its pixels are flip_evaluator's
+    map in magma), D switches to the ×4 difference and F back; F again shows the colours. File >
+    Export video writes what the window shows (the colour and ꟻLIP rows) with `workbench video`."""
+    import imageio.v2 as imageio
+    from PySide6 import QtCore, QtTest
+
+    from workbench.flip import flip_map, flip_rgb
+    from workbench.video import Layout
+
+    assert window.wait_for(0, 240)
+    window.activateWindow()
+    assert QtTest.QTest.qWaitForWindowActive(window)
+    view = window.views.views["amortized"]
+    out = window.model.outputs["amortized"][0].color
+    shown = lambda: view.buf.reshape(H, W, 3)[::-1].astype(int)  # noqa: E731 (VTK rows run bottom-up)
+    as_u8 = lambda img: (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8).astype(int)  # noqa: E731
+    assert np.array_equal(shown(), as_u8(out))
+
+    qtbot.keyClick(window.vtk_widget, QtCore.Qt.Key_F)
+    qtbot.waitUntil(lambda: window.flip and window._shown is not None and window._shown[2], timeout=10_000)
+    err, mean = flip_map(window.model.gt[0], out)
+    assert mean > 0.01 and window.flip_action.isChecked() and not window.difference
+    assert np.array_equal(shown(), as_u8(flip_rgb(err)))
+    assert f"FLIP {mean:.4f}" in view.label.GetInput()
+    assert "FLIP" in window.views.views["groundtruth"].label.GetInput()
+
+    qtbot.keyClick(window.vtk_widget, QtCore.Qt.Key_D)  # the difference: FLIP off
+    qtbot.waitUntil(lambda: window.difference and not window.flip, timeout=10_000)
+    window._render()
+    assert np.array_equal(shown(), as_u8(0.5 + 4 * (out - window.model.gt[0])))
+    assert "FLIP" not in view.label.GetInput() and not window.flip_action.isChecked()
+
+    qtbot.keyClick(window.vtk_widget, QtCore.Qt.Key_F)  # back to FLIP: the difference off
+    qtbot.waitUntil(lambda: window.flip and not window.difference, timeout=10_000)
+    window._render()
+    assert np.array_equal(shown(), as_u8(flip_rgb(err)))
+
+    video = tmp_path / "window.mp4"
+    assert window.export_video_path(video, frames=2)
+    qtbot.waitUntil(lambda: window.exporting is None, timeout=240_000)
+    assert video.exists(), window.statusBar().currentMessage()
+    frames = imageio.mimread(video, format="FFMPEG")
+    size = Layout(window.model.keys, ("color", "flip"), (W, H)).size
+    assert len(frames) == 2 and frames[0].shape == (size[1], size[0], 3)
+
+    qtbot.keyClick(window.vtk_widget, QtCore.Qt.Key_F)  # off: the colours again
+    qtbot.waitUntil(lambda: not window.flip, timeout=10_000)
+    window._render()
+    assert np.array_equal(shown(), as_u8(out))

@@ -266,7 +266,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             client.close()
     for line in lines:
         print(line)
-    print(f"wrote {out}/bench.md, bench.csv and one chart per session")
+    print(f"wrote {out}/bench.md, bench.csv and two charts per session (PSNR, FLIP)")
     return 0
 
 
@@ -377,6 +377,21 @@ def cmd_figures(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_video(args: argparse.Namespace) -> int:
+    """The labelled side-by-side grid of a session (rendered) or a recording (read back) as an MP4."""
+    from workbench.video import make_video
+
+    path, layout, frames = make_video(args.target, args.out, methods=args.methods, frames=args.frames,
+                                      size=args.size, fps=args.fps, rows=args.rows, zoom=args.zoom,
+                                      gt_samples=args.gt_samples, progress=not args.quiet,
+                                      open_device=lambda: _open_device(args))
+    if not args.quiet:
+        w, h = layout.size
+        print(f"wrote {path}: {len(frames)} frames (frames {frames[0]}..{frames[-1]}), {w}x{h}, {args.fps:g} fps, "
+              f"rows {','.join(layout.rows)}, columns {', '.join(layout.columns)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="workbench", description="Amortized supersampling workbench")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -472,6 +487,22 @@ def build_parser() -> argparse.ArgumentParser:
     _device_option(f)
     f.add_argument("--quiet", action="store_true")
     f.set_defaults(func=cmd_figures)
+    v = sub.add_parser("video", help="the methods side by side, labelled, as an MP4: a session rendered, or a "
+                       "recording read back (nothing rendered)")
+    v.add_argument("target", help="session or scene file, or a recording (a .zarr folder of run --record)")
+    v.add_argument("--out", required=True, help="the .mp4 to write (atomically)")
+    v.add_argument("--methods", help="comma-separated keys (default: every method of the session or recording)")
+    v.add_argument("--frames", type=int, help="the first N frames (default: all)")
+    v.add_argument("--size", help="WxH the session renders at (sessions only)")
+    v.add_argument("--fps", type=float, default=10.0, help="frames per second of the video (default 10)")
+    v.add_argument("--rows", default="color,diff", help="rows of the grid, any of color,diff,flip,eval "
+                   "(default color,diff)")
+    v.add_argument("--zoom", help="x,y,w,h: only this region of every image (top-left origin), magnified")
+    v.add_argument("--gt-samples", type=int, help="ground-truth samples per pixel (sessions only; default the "
+                   "session's)")
+    _device_option(v)
+    v.add_argument("--quiet", action="store_true")
+    v.set_defaults(func=cmd_video)
     d = sub.add_parser("devices", help="list the OpenCL platforms and devices, with the name --device takes")
     d.set_defaults(func=cmd_devices)
     for parser in sub.choices.values():

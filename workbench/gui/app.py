@@ -18,11 +18,13 @@ HELP = """Space      play / pause
 Right      step forward       Left   step back
 Home       first frame        End    last frame rendered
 D          ground truth / difference to it (x4)
+F          FLIP error map of every method against the ground truth (instead of D's difference)
 Z          zoom inset on / off (click a view to move it; it moves in every view)
 + / -      zoom inset magnification
 R          reset: every method starts over
 Ctrl+O     open a scene or session     Ctrl+S  save the settings as a session
 Ctrl+R     record the session (workbench run --record)
+Ctrl+E     export what the window shows as a video (workbench video)
 H, F1      this help          Q, Ctrl+Q   quit"""
 
 
@@ -54,13 +56,14 @@ class WorkbenchApp:
         self.views = make_views(self.model, offscreen)
         self.frame = session.start
         self.difference = False
+        self.flip = False  # the ꟻLIP error maps instead of the colours (as the window's F)
 
     def show(self, t: int) -> None:
         s = self.model.session
         t = max(s.start, min(t, s.start + s.frames - 1))
         self.model.render_to(t)
         self.frame = t
-        self.views.show(self.model.images(t, self.difference))
+        self.views.show(self.model.images(t, self.difference, self.flip))
 
     def screenshot(self, path: Path, frame: int) -> None:
         if hasattr(self.model.source, "groundtruth"):

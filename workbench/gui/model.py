@@ -209,8 +209,24 @@ class WorkbenchModel:
     def view_names(self) -> list[str]:
         return view_names(self.session.methods)
 
-    def images(self, t: int, difference: bool = False) -> dict[str, tuple[np.ndarray | None, str]]:
-        """name -> (image or None while computing, label) for frame t."""
+    def flip_view(self, key: str, t: int) -> tuple[np.ndarray, float] | None:
+        """The ꟻLIP error map of a method's frame against its ground truth, in ꟻLIP's magma colours,
+        and its mean (None while either is missing); computed once per frame and setting."""
+        from workbench.flip import flip_map, flip_rgb
+
+        o, ref = self.outputs.get(key, {}).get(t), self.gt.get(t)
+        if o is None or ref is None:
+            return None
+        cache = self.__dict__.setdefault("_flip_cache", {})
+        k = (key, self.gen.get(key), t)
+        if k not in cache:
+            err, mean = flip_map(ref, o.color)
+            cache[k] = (flip_rgb(err), mean)
+        return cache[k]
+
+    def images(self, t: int, difference: bool = False, flip: bool = False) -> dict[str, tuple[np.ndarray | None, str]]:
+        """name -> (image or None while computing, label) for frame t. `difference`: each method as
+        0.5 + 4 × (method − ground truth); `flip` (instead): its ꟻLIP error map against the ground truth."""
         from workbench.gui.views import colormap_rgb, eval_map_rgb
 
         ref = self.gt.get(t)
@@ -225,7 +241,11 @@ class WorkbenchModel:
                     res[name] = (None, name)
                 continue
             img = o.color if not difference or ref is None else np.clip(0.5 + 4 * (o.color - ref), 0, 1)
-            res[view] = (img, f"{k}  {o.ms_total:.0f} ms  {float(o.evals.mean()):.2f} evals/px" + memory_label(o))
+            label = f"{k}  {o.ms_total:.0f} ms  {float(o.evals.mean()):.2f} evals/px" + memory_label(o)
+            fv = self.flip_view(k, t) if flip else None
+            if fv is not None:
+                img, label = fv[0], f"{k}  FLIP {fv[1]:.4f}  {o.ms_total:.0f} ms"
+            res[view] = (img, label)
             for name in method_maps(k):
                 if name in o.maps:
                     m = o.maps[name]
@@ -235,7 +255,8 @@ class WorkbenchModel:
                     else:
                         rgb = colormap_rgb(m.astype(np.float32), lo, hi, cmap)
                     res[f"{k} {name}"] = (rgb, f"{k} {name}  [{float(m.min()):.3g}, {float(m.max()):.3g}]")
-        gt_label = f"ground truth ({self.session.gt_samples} spp)" + (" / difference x4" if difference else "")
+        gt_label = f"ground truth ({self.session.gt_samples} spp)" + (
+            " / FLIP error map" if flip else " / difference x4" if difference else "")
         res["groundtruth"] = (ref, gt_label if ref is not None else "ground truth")
         if ref is None and t not in self.measured and not hasattr(self.source, "want_groundtruth"):
             res["groundtruth"] = (None, f"ground truth: frame {t} not measured")

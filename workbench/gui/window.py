@@ -51,7 +51,9 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
         self.frame = session.start
         self.playing = False
         self.difference = False
+        self.flip = False  # the ꟻLIP error maps instead of the colours (exclusive with difference)
         self.recording: subprocess.Popen | None = None
+        self.exporting: subprocess.Popen | None = None
         self._dirty = True
         self._shown: tuple | None = None
         self.setWindowTitle(title or f"workbench: {session.name or (session.source or session.scene.name)}")
@@ -110,6 +112,7 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
         self.open_action = self._action(f, "Open scene or session...", ["Ctrl+O"], self.open_dialog)
         self.save_action = self._action(f, "Save settings as session...", ["Ctrl+S"], self.save_dialog)
         self.record_action = self._action(f, "Record session...", ["Ctrl+R"], self.record_dialog)
+        self.export_action = self._action(f, "Export video...", ["Ctrl+E"], self.export_dialog)
         self.save_action.setEnabled(not self.replay)
         self.record_action.setEnabled(not self.replay)
         self.quit_action = self._action(f, "Quit", ["Q", "Ctrl+Q"], self.close)
@@ -122,6 +125,7 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
         self.reset_action = self._action(p, "Reset methods", ["R"], self.reset)
         v = bar.addMenu("&View")
         self.diff_action = self._action(v, "Difference to ground truth (x4)", ["D"], self.toggle_difference, True)
+        self.flip_action = self._action(v, "FLIP error map against ground truth", ["F"], self.toggle_flip, True)
         self.zoom_action = self._action(v, "Zoom inset", ["Z"], self.toggle_zoom, True)
         self._action(v, "Zoom in", ["+", "="], lambda: self.set_zoom(magnification=self.views.zoom[3] * 2))
         self._action(v, "Zoom out", ["-"], lambda: self.set_zoom(magnification=self.views.zoom[3] / 2))
@@ -162,6 +166,16 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
 
     def toggle_difference(self) -> None:
         self.difference = not self.difference
+        self.flip = False if self.difference else self.flip
+        self.diff_action.setChecked(self.difference)
+        self.flip_action.setChecked(self.flip)
+        self._dirty = True
+
+    def toggle_flip(self) -> None:
+        """The ꟻLIP error map of every method against the ground truth, beside (instead of) the ×4 difference."""
+        self.flip = not self.flip
+        self.difference = False if self.flip else self.difference
+        self.flip_action.setChecked(self.flip)
         self.diff_action.setChecked(self.difference)
         self._dirty = True
 
@@ -272,6 +286,53 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
         self.statusBar().showMessage(f"recording {path}...")
         return True
 
+    def export_dialog(self) -> None:
+        path = QtWidgets.QFileDialog.getSaveFileName(self, "Export video", "session.mp4", "MP4 video (*.mp4)")[0]
+        if path:
+            self.export_video_path(Path(path))
+
+    def video_command(self, path: Path, frames: int | None = None) -> list[str] | None:
+        """`workbench video` for what the window shows: its methods (the stratified n chosen), the
+        colour row and the difference or ꟻLIP row when on, the zoom inset's region when on, every
+        frame of the session (or `frames`); the current settings are saved beside the video as a
+        session (a replay window reads its recording instead). None (and a status line) if it cannot."""
+        if self.replay:
+            target = str(self.model.source.rec.path)
+        else:
+            session_file = path.with_name(path.name + ".session.toml")
+            if not self.save_path(session_file):
+                return None
+            target = str(session_file)
+        rows = "color" + (",diff" if self.difference else ",flip" if self.flip else "")
+        cmd = [sys.executable, "-m", "workbench.cli", "video", target, "--out", str(path), "--methods",
+               ",".join(self.model.keys), "--rows", rows, "--quiet"]
+        if frames is not None:
+            cmd += ["--frames", str(frames)]
+        on, x, y, m = self.views.zoom
+        if on:
+            from workbench.gui.views import INSET
+
+            w, h = self.session.size
+            zw, zh = max(1, round(INSET * w / m)), max(1, round(INSET * h / m))
+            x0, y0 = min(max(0, round(x - zw / 2)), w - zw), min(max(0, round(y - zh / 2)), h - zh)
+            cmd += ["--zoom", f"{x0},{y0},{zw},{zh}"]
+        return cmd
+
+    def export_video_path(self, path: Path, frames: int | None = None) -> bool:
+        """File > Export video: `workbench video` in a background process (the window stays responsive);
+        the status bar says when it is written, or why not."""
+        if self.exporting is not None and self.exporting.poll() is None:
+            self.statusBar().showMessage("a video export is already running")
+            return False
+        cmd = self.video_command(path, frames)
+        if cmd is None:
+            return False
+        self._export_log = tempfile.TemporaryFile("w+")  # a file: a full pipe would stall it
+        self.exporting = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=self._export_log)
+        self._export_target = path
+        self.statusBar().showMessage(f"exporting {path}...")
+        return True
+
     # }}}
 
     # {{{ the timer: take arrived frames, play, draw
@@ -295,6 +356,13 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
             self.statusBar().showMessage(f"recorded {self._record_target}" if rc == 0 else
                                          f"recording failed: {err.strip().splitlines()[-1] if err else rc}")
             self.recording = None
+        if self.exporting is not None and self.exporting.poll() is not None:
+            self._export_log.seek(0)
+            rc, err = self.exporting.returncode, self._export_log.read()
+            self._export_log.close()
+            self.statusBar().showMessage(f"exported {self._export_target}" if rc == 0 else
+                                         f"video export failed: {err.strip().splitlines()[-1] if err else rc}")
+            self.exporting = None
         if not self.playing and self.model.ready(self.frame):
             self.model.want_groundtruth(self.frame)  # paused on an unmeasured frame: render its truth too
         if self._dirty:
@@ -302,10 +370,10 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
 
     def _render(self) -> None:
         t = self.frame
-        state = (t, self.difference, self.model.stratified_n, len(self.model.gt),
+        state = (t, self.difference, self.flip, self.model.stratified_n, len(self.model.gt),
                  tuple(len(v) for v in self.model.outputs.values()), tuple(self.model.gen.values()))
         if state != self._shown:  # the images changed (not just the zoom)
-            self.views.show(self.model.images(t, self.difference))
+            self.views.show(self.model.images(t, self.difference, self.flip))
             self._shown = state
         else:
             self.vtk_window.Render()
