@@ -91,7 +91,8 @@ def test_bench_rows_per_setting(tiny_bench):
     _, rows = tiny_bench
     s = tiny_session(methods=("noaa", "jittered", "ss2", "amortized"))
     assert [r["method"] for r in rows] == [x.label for x in bench.settings(s)]
-    for col in ("psnr", "ssim", "flicker", "ms_per_frame", "wall_ms_per_frame", "ms_shade", "ms_raycast",
+    for col in ("psnr", "ssim", "flip", "flip_max", "flicker", "temporal_error", "lag_frames", "ms_per_frame",
+                "wall_ms_per_frame", "ms_shade", "ms_raycast",
                 "evals_per_pixel", "state_bytes_per_pixel", "ms_vs_noaa", "ms_vs_ss4"):
         assert all(r[col] != "" for r in rows), col
     assert {r["repeats"] for r in rows} == {"2"} and {r["deterministic"] for r in rows} == {"True"}
@@ -131,6 +132,9 @@ def test_bench_markdown_and_chart(tiny_bench):
     assert "## Shader evaluation rate" in md and "plain loop" in md
     img = mpimg.imread(out / "brick_pan_chart.png")
     assert img.shape[0] > 300 and img.shape[1] > 600 and img[..., :3].std() > 0.05
+    assert "| SSIM | FLIP | flicker |" in md
+    img = mpimg.imread(out / "brick_pan_flip_chart.png")  # FLIP against ms, beside the PSNR chart
+    assert img.shape[0] > 300 and img.shape[1] > 400 and img[..., :3].std() > 0.05
     assert not list(out.glob(".*.tmp"))
 
 
