@@ -59,6 +59,7 @@ def _where_in(exc: BaseException, path: str | None) -> str:
     if path is not None:
         frames = [f for f in frames if f.filename == path]
         return f" (line {frames[-1].lineno})" if frames else ""
+    frames = [f for f in frames if "importlib" not in f.filename and not f.filename.startswith("<frozen")]
     return f" ({Path(frames[-1].filename).name}:{frames[-1].lineno})" if frames else ""
 
 
