@@ -387,7 +387,7 @@ def run_settings(session, settings: list[tuple[str, str, dict[str, Any]]], clien
     from workbench.run import RunResult, quality_frames
 
     qf = quality_frames(session)
-    frames = sorted(set(qf) | ({t - 1 for t in qf if t - 1 >= session.start} if flicker_pairs else set()))  # as run()
+    frames = sorted(set(qf) | {t - 1 for t in qf if t - 1 >= session.start})  # as run(): temporal error and lag need t - 1
     gt = GroundTruth(Renderer(session.scene, *session.size), samples=session.gt_samples, seed=session.seed)
     gt_ms = groundtruth_frames(session, frames, client, gt=gt, progress=progress)
     refs = {t: gt.render(t) for t in frames}
