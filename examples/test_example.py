@@ -12,7 +12,7 @@ import pytest
 
 HERE = Path(__file__).resolve().parent
 SESSION = HERE / "session.toml"  # names taa_wide.py in its plugins: the user method is loaded with it
-SMALL = {"size": (32, 24), "frames": 6, "gt_samples": 32}
+SMALL = {"size": (32, 24), "frames": 4, "gt_samples": 16}
 
 pytestmark = pytest.mark.requires_opencl
 
@@ -28,7 +28,7 @@ def test_wide_clip_box_stays_close_to_taa(workbench_run):
     res = workbench_run(SESSION, ["taa", "taa_wide"], **SMALL)
     assert res.psnr("taa_wide") >= res.psnr("taa") - 3
     change = [row for row in res.frames("taa_wide") if row["psnr"] is not None]
-    assert len(change) == 3  # frames 0, 2, 4 are measured (quality_every = 2)
+    assert len(change) == 2  # frames 0 and 2 are measured (quality_every = 2)
 
 
 def test_ground_truth_is_rendered_once(workbench_run, workbench_ground_truth):

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -43,47 +45,62 @@ def copy(tmp_path_factory) -> Path:
     return dst
 
 
+def tutorial_commands() -> list[str]:
+    """The command lines of examples/README.md's `<!-- run -->` blocks, in order."""
+    text = (EXAMPLES / "README.md").read_text()
+    blocks = re.findall(r"<!-- run -->\s*```sh\n(.*?)```", text, re.S)
+    return [ln.strip() for b in blocks for ln in b.splitlines() if ln.strip()]
+
+
 @pytest.fixture(scope="module")
-def recorded(copy: Path) -> tuple[subprocess.CompletedProcess, Path]:
-    """`workbench run --plugin taa_wide.py` of the example scene, recorded, from the copy."""
-    p = subprocess.run(WORKBENCH + ["run", "scenes/wall.toml", "--plugin", "taa_wide.py", "--methods",
-                                    "noaa,taa_wide", *TINY[:-1], "--out", "out", "--record", "rec.zarr"],
-                       cwd=copy, capture_output=True, text=True, timeout=600)
-    return p, copy
+def tutorial(copy: Path) -> dict[str, subprocess.CompletedProcess]:
+    """examples/README.md followed as written, in the copy: each command line by its first words."""
+    done = {}
+    for line in tutorial_commands():
+        argv = shlex.split(line)
+        exe = {"workbench": WORKBENCH, "pytest": [sys.executable, "-m", "pytest", "-p", "no:cacheprovider"]}[argv[0]]
+        p = subprocess.run(exe + argv[1:], cwd=copy, capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, f"{line}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+        done[argv[0]] = p
+    return done
 
 
-def test_run_plugin_from_a_copy_of_the_examples(recorded):
-    p, copy = recorded
-    assert p.returncode == 0, p.stderr
-    assert "taa_wide" in p.stdout
-    summary = json.loads((copy / "out" / "summary.json").read_text())
-    m = summary["methods"]["taa_wide"]
-    assert m["psnr_mean"] > summary["methods"]["noaa"]["psnr_mean"]  # it antialiases: TAA's passes ran
+def test_tutorial_steps(tutorial):
+    assert [line.split()[0] for line in tutorial_commands()] == ["workbench", "workbench", "pytest"]
+
+
+def test_compare_runs_the_session_with_its_plugin(copy, tutorial):
+    summary = json.loads((copy / "out" / "compare" / "summary.json").read_text())
+    assert list(summary["methods"]) == ["noaa", "ss4", "taa", "taa_wide", "amortized"]
+    assert summary["size"] == [32, 24]
+
+
+def test_run_plugin_from_a_copy_of_the_examples(copy, tutorial):
+    summary = json.loads((copy / "out" / "mine" / "summary.json").read_text())
+    assert list(summary["methods"]) == ["taa", "taa_wide"]
+    assert summary["methods"]["taa_wide"]["psnr_mean"] != summary["methods"]["taa"]["psnr_mean"]  # its own gamma
     import zarr
 
-    root = zarr.open_group(str(copy / "rec.zarr"), mode="r")
-    assert root.attrs["session"]["session"]["plugins"] == ["taa_wide.py"]  # travels, relative to the recording
-    assert root["taa_wide/maps/change"].shape == (3, 24, 32)  # the user map is recorded like any other
+    root = zarr.open_group(str(copy / "out" / "mine.zarr"), mode="r")
+    assert root.attrs["session"]["session"]["plugins"] == ["../taa_wide.py"]  # travels, relative to the recording
+    assert root["taa_wide/maps/change"].shape == (4, 24, 32)  # the user map is recorded like any other
 
 
-def test_replay_loads_the_recorded_plugin(recorded):
+def test_replay_loads_the_recorded_plugin(copy, tutorial):
     """A recording of a user method finds it again (the GUI replay reads its PARAMS and MAPS)."""
     from workbench.gui.model import view_names
     from workbench.recording import Recording, replay_session
 
-    _, copy = recorded
-    s = replay_session(Recording(copy / "rec.zarr"))
+    s = replay_session(Recording(copy / "out" / "mine.zarr"))
     assert s.plugins == [(copy / "taa_wide.py").resolve()]
     assert "taa_wide change" in view_names(s.methods)
 
 
-def test_pytest_on_the_example_test_file(copy):
+def test_pytest_on_the_example_test_file(copy, tutorial):
     """The user's test file passes with the installed pytest plugin alone (no conftest in the copy)."""
     assert not (copy / "conftest.py").exists()
-    p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "test_example.py"],
-                       cwd=copy, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-2000:]
-    assert "3 passed" in p.stdout and "skipped" not in p.stdout, p.stdout[-2000:]
+    out = tutorial["pytest"].stdout
+    assert "3 passed" in out and "skipped" not in out, out[-2000:]
 
 
 def test_requires_opencl_skips_cleanly_without_a_device(tmp_path):
