@@ -197,3 +197,21 @@ def test_video_bad_session_options(tmp_path, capsys, out, opts, field):
 
 
 # }}}
+
+
+def test_video_killed_mid_way_leaves_no_file(recorded, tmp_path):
+    """SIGTERM while encoding (a slow session render): no video and no temp file are left behind."""
+    import signal
+    import time
+
+    out = tmp_path / "killed.mp4"
+    p = subprocess.Popen([sys.executable, "-m", "workbench.cli", "video", str(BRICK_PAN), "--out", str(out),
+                          "--size", "160x120", "--gt-samples", "64", "--frames", "24", "--quiet"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.glob(".killed.*.tmp.mp4")) and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.05)
+    assert p.poll() is None and list(tmp_path.glob(".killed.*")), "the encoder never started"
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=60) != 0
+    assert not list(tmp_path.iterdir())

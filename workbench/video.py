@@ -312,10 +312,11 @@ def write_video(source: RecordingFrames | SessionFrames, layout: Layout, frames:
     W, H = layout.size
     font = _label_font()
     eval_row = "eval" in layout.rows
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=".tmp.mp4")
-    os.close(fd)
-    writer = None
+    old_term = _term_raises()  # before the temp file exists: once it does, a SIGTERM removes it
+    writer, tmp = None, None
     try:
+        fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=".tmp.mp4")
+        os.close(fd)
         writer = imageio_ffmpeg.write_frames(tmp, (W, H), fps=fps, codec="libx264", pix_fmt_in="rgb24",
                                              pix_fmt_out="yuv420p", quality=None, macro_block_size=1,
                                              output_params=["-crf", str(CRF), "-preset", "medium",
@@ -337,10 +338,30 @@ def write_video(source: RecordingFrames | SessionFrames, layout: Layout, frames:
                 writer.close()
             except Exception:  # noqa: BLE001 (ffmpeg already gone: the temp file goes anyway)
                 pass
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    finally:
+        if old_term is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, old_term)
     return out
+
+
+def _term_raises() -> Any:
+    """SIGTERM (a killed export, e.g. the GUI closing) raises SystemExit here, so the temp file is
+    removed like on any other failure; returns the handler to restore (None off the main thread)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def stop(signum, _frame):
+        raise SystemExit(128 + signum)
+
+    return signal.signal(signal.SIGTERM, stop)
 
 
 def make_video(target: str, out: str, methods: str | None = None, frames: int | None = None, size: str | None = None,
