@@ -325,3 +325,22 @@ def test_window_shows_the_user_methods_params_and_maps(copy, tmp_path):
     assert got["errors"] == []
     assert "taa_wide change" in got["views"] and "taa_wide fail" in got["views"]
     assert got["gamma"] == 2.5 and got["change"]
+
+
+def test_bench_and_dask_specs_carry_the_plugin(tmp_path, capsys):
+    """The bench table has the user method's row; a Dask worker's session (rebuilt from the spec
+    the client sends) imports the plugin file itself."""
+    from workbench import plugins
+    from workbench.distributed import session_from_spec, session_spec
+    from workbench.session import load
+
+    out = tmp_path / "bench"
+    rc = main(["bench", str(EXAMPLES / "session.toml"), "--methods", "noaa,taa_wide", "--repeats", "1", "--no-sweep",
+               "--size", "32x24", "--frames", "2", "--gt-samples", "4", "--out", str(out), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    assert any(line.startswith("session,taa_wide,") or ",taa_wide," in line
+               for line in (out / "bench.csv").read_text().splitlines())
+    spec = session_spec(load(EXAMPLES / "session.toml"))
+    plugins.unload_all()  # as a fresh worker process
+    s = session_from_spec(spec)
+    assert s.plugins == [(EXAMPLES / "taa_wide.py").resolve()] and "taa_wide" in plugins.SOURCES
