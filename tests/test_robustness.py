@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 import pytest
-from conftest import STATIC_CAMERA, make_scene, scene_dict, wall
+from conftest import REPO, STATIC_CAMERA, make_scene, scene_dict, wall
 
 from gpu import guard
 from gpu.context import SHADER_DIR
@@ -260,3 +260,27 @@ def test_guard_reads_written_buffers_from_the_signature():
 
 
 # }}}
+
+
+def test_run_stopped_mid_frame_leaves_no_kernel_reading_freed_memory(tmp_path):
+    """A run that stops on bad input after its first frame (a light that leaves the float range at
+    frame 1) drops its renderer while kernels may still read the casts' host arrays: the renderer
+    drains the queue first. Before that, 40 such runs in one process crashed (SIGSEGV) in every try."""
+    import subprocess
+    import sys
+
+    code = f"""
+import sys, pathlib
+sys.path.insert(0, {str(REPO / 'tests')!r})
+import test_bad_input as T
+from workbench.cli import main
+files, target, args, _ = T.CASES["scene_light_overflows"]
+for i in range(40):
+    d = pathlib.Path({str(tmp_path)!r}) / str(i)
+    d.mkdir()
+    T.write_files(d, files)
+    assert main(["run", str(d / target), "--out", str(d / "out"), "--quiet", "--size", "16x12",
+                 "--gt-samples", "16", *args]) == 2
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, (res.returncode, res.stderr[-2000:])

@@ -90,6 +90,16 @@ class Renderer:
         self.rays_cast = 0
         self.shader_evals = 0
 
+    def __del__(self) -> None:
+        # Kernels still queued may read host memory this renderer holds (the casts' hit arrays, the
+        # ray store: USE_HOST_PTR buffers). When a run stops on an error mid-frame, that memory goes
+        # with the renderer: let the queue drain first, or the device reads freed memory (a crash
+        # seen in tests/test_bad_input.py).
+        try:
+            self.gpu.queue.finish()
+        except Exception:  # interpreter shutdown, a lost device: nothing left to protect
+            pass
+
     # {{{ frames and positions
 
     def frame(self, t: int) -> cla.Array:
