@@ -106,3 +106,15 @@ def test_readme_api_snippet_runs_as_written(monkeypatch):
     ns: dict = {}
     exec(compile(block.group(1), "README.md", "exec"), ns)
     assert isinstance(ns["res"], api.Result)
+
+
+def test_from_scene_runs_a_scene_dict(workbench_ground_truth):
+    """A scene as a dict (as its TOML would read) runs like a session with the settings given."""
+    import tomllib
+
+    scene = tomllib.loads((REPO / "examples" / "scenes" / "wall.toml").read_text())
+    s = api.from_scene(scene, size=(32, 24), frames=2, gt_samples=4, methods=["noaa"])
+    res = api.run(s, ground_truth=workbench_ground_truth)
+    assert res.methods == ["noaa"] and 5 < res.psnr("noaa") < 60
+    with pytest.raises(WorkbenchError, match="field 'scene': must be a Scene, a scene file or a dict"):
+        api.from_scene(42)

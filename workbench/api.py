@@ -207,7 +207,7 @@ class Result:
         self.methods: list[str] = list(raw.labels)
         self.quality_frames: list[int] = list(raw.quality_frames)
         self.rows: list[dict[str, Any]] = [
-            {k: _finite(getattr(r, k if k != "method" else "method")) for k in ROW_KEYS} for r in raw.rows]
+            {k: _finite(getattr(r, k)) for k in ROW_KEYS} for r in raw.rows]
 
     def __repr__(self) -> str:
         q = ", ".join(f"{m} {self.psnr(m):.2f} dB" for m in self.methods)

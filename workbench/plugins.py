@@ -248,10 +248,18 @@ def load_files(paths: list[str | Path] | None, file: object = None, field: str |
     return out
 
 
+_EP_CACHE: tuple[tuple[str, ...], list[Any]] | None = None
+
+
 def entry_points() -> list[Any]:
+    """The installed entry points of the group (looked up again only when sys.path changes)."""
+    global _EP_CACHE
     from importlib.metadata import entry_points as eps
 
-    return list(eps(group=ENTRY_POINT_GROUP))
+    key = tuple(sys.path)
+    if _EP_CACHE is None or _EP_CACHE[0] != key:
+        _EP_CACHE = (key, list(eps(group=ENTRY_POINT_GROUP)))
+    return _EP_CACHE[1]
 
 
 def load_entry_points() -> list[str]:
