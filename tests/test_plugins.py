@@ -40,7 +40,7 @@ def fresh_plugins():
 def copy(tmp_path_factory) -> Path:
     """examples/ copied to a temporary folder outside the repository."""
     dst = tmp_path_factory.mktemp("user") / "examples"
-    shutil.copytree(EXAMPLES, dst)
+    shutil.copytree(EXAMPLES, dst, ignore=shutil.ignore_patterns("out", "__pycache__", ".pytest_cache"))  # as shipped
     assert REPO not in dst.resolve().parents
     return dst
 
