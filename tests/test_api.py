@@ -34,7 +34,7 @@ def test_load_applies_and_checks_settings():
         api.load(REPO / "no_such_session.toml")
 
 
-def test_run_results_as_plain_data(workbench_ground_truth):
+def test_run_results_as_plain_data(workbench_ground_truth, monkeypatch):
     """Result rows are the run's FrameRows; psnr() is summary.json's psnr_mean; the DataFrame (or,
     without pandas, a one-line error) has the same rows."""
     s = api.load(BRICK_PAN, **SMALL, quality_every=2)
@@ -50,14 +50,14 @@ def test_run_results_as_plain_data(workbench_ground_truth):
     assert res.evals("ss2") == 4.0 and res.image("ss2").shape == (24, 32, 3)
     with pytest.raises(WorkbenchError, match="'amortized' was not run"):
         res.psnr("amortized")
-    try:
-        import pandas  # noqa: F401
-    except ImportError:
-        with pytest.raises(WorkbenchError, match="needs pandas"):
-            res.to_dataframe()
-    else:
-        df = res.to_dataframe()
-        assert list(df.columns) == list(api.ROW_KEYS) and len(df) == len(res.rows)
+    df = res.to_dataframe()  # pandas is in the test extra
+    assert list(df.columns) == list(api.ROW_KEYS) and len(df) == len(res.rows)
+    assert df[df.method == "ss2"].psnr.mean() == pytest.approx(res.psnr("ss2"))
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pandas", None)  # as where pandas is not installed: import fails
+    with pytest.raises(WorkbenchError, match="needs pandas"):
+        res.to_dataframe()
 
 
 def test_ground_truth_store_is_shared(workbench_ground_truth):
