@@ -118,3 +118,18 @@ def test_from_scene_runs_a_scene_dict(workbench_ground_truth):
     assert res.methods == ["noaa"] and 5 < res.psnr("noaa") < 60
     with pytest.raises(WorkbenchError, match="field 'scene': must be a Scene, a scene file or a dict"):
         api.from_scene(42)
+
+
+def test_api_surface_is_stable():
+    """The names scripts rely on (README, examples/): changing them is an API_VERSION change."""
+    import inspect
+
+    assert api.API_VERSION == 1
+    assert set(api.__all__) == {"API_VERSION", "ROW_KEYS", "SETTINGS", "GroundTruthStore", "Result", "WorkbenchError",
+                                "configure", "from_scene", "load", "load_plugin", "methods", "run"}
+    assert api.ROW_KEYS == ("method", "frame", "psnr", "ssim", "flicker", "ms", "wall_ms", "evals_mean", "evals_max",
+                            "rays_per_pixel", "extra_evals", "error_region")
+    assert list(inspect.signature(api.run).parameters) == ["session", "methods", "renderer", "ground_truth",
+                                                           "progress", "settings"]
+    for name in ("psnr", "ssim", "flicker", "ms", "evals", "frames", "image", "summary", "write", "to_dataframe"):
+        assert callable(getattr(api.Result, name)), name
