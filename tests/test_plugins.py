@@ -344,3 +344,17 @@ def test_bench_and_dask_specs_carry_the_plugin(tmp_path, capsys):
     plugins.unload_all()  # as a fresh worker process
     s = session_from_spec(spec)
     assert s.plugins == [(EXAMPLES / "taa_wide.py").resolve()] and "taa_wide" in plugins.SOURCES
+
+
+def test_replay_without_the_plugin_file(copy, tutorial, tmp_path, capsys):
+    """Moved away from its plugin file, a recording still replays headless (nothing re-rendered);
+    the GUI replay, which needs the method's MAPS, says which file is missing."""
+    shutil.copytree(copy / "out" / "mine.zarr", tmp_path / "out" / "mine.zarr")
+    rc = main(["replay", str(tmp_path / "out" / "mine.zarr"), "--out", str(tmp_path / "rep"), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    assert json.loads((tmp_path / "rep" / "summary.json").read_text())["methods"]["taa_wide"]["psnr_mean"] > 0
+    rc = main(["replay", str(tmp_path / "out" / "mine.zarr"), "--screenshot", str(tmp_path / "s.png")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and not (tmp_path / "s.png").exists(), err
+    assert f"unknown method 'taa_wide'" in err and f"the recording's plugin file '{tmp_path / 'taa_wide.py'}' is not " \
+        "there (give it with --plugin)" in err, err

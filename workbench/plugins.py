@@ -44,6 +44,7 @@ RESERVED = {"groundtruth", "stratified", "psnr", "flip"}  # GUI view and report 
 FILES: dict[Path, list[str]] = {}  # resolved plugin file -> the keys it registered
 SOURCES: dict[str, str] = {}  # plugin method key -> where it came from (file path or entry point)
 _ENTRY_POINTS_DONE = False
+MISSING: list[Path] = []  # plugin files a recording names that are not there (replays)
 
 
 def _first_line(exc: BaseException) -> str:
@@ -298,6 +299,13 @@ def load_session_plugins(session: Any) -> None:
         load_entry_points()
 
 
+def missing_hint() -> str:
+    """For an unknown method's error: the plugin files a replayed recording names that are gone."""
+    if not MISSING:
+        return ""
+    return f"; the recording's plugin file '{MISSING[0]}' is not there (give it with --plugin)"
+
+
 def relative(paths: list[Path], base: Path) -> list[str]:
     """Plugin paths as a session file stores them: relative to its folder where they can be."""
     import os
@@ -328,6 +336,7 @@ def unload_all() -> None:
         METHODS.pop(key, None)
     SOURCES.clear()
     FILES.clear()
+    MISSING.clear()
     for name in [n for n in sys.modules if n.startswith("workbench_plugin_")]:
         del sys.modules[name]
     _ENTRY_POINTS_DONE = False

@@ -273,8 +273,9 @@ def replay_session(rec: Recording) -> Any:
     from workbench import plugins
 
     # The plugin files its methods came from (relative to the recording's folder), where they still are.
-    listed = [rec.path.parent / p for p in head.get("plugins", [])]
+    listed = [(rec.path.parent / p).resolve() for p in head.get("plugins", [])]
     found = plugins.load_files([p for p in listed if p.is_file()], file=rec.path, field="session.plugins")
+    plugins.MISSING.extend(p for p in listed if not p.is_file() and p not in plugins.MISSING)
     return Session(plugins=found, scene=_ReplayScene(a.get("scene", rec.path.stem)), size=(w, h), start=rec.start,
                    frames=a["frames"], methods=list(rec.methods), params=a["session"].get("params", {}),
                    quality_every=head.get("quality_every", 1), quality_start=head.get("quality_start"),

@@ -40,7 +40,7 @@ def method_class(key: str, file: object = None, field: str = "methods") -> tuple
     if plugins.load_entry_points() and key in METHODS:
         return METHODS[key], {}
     known = ", ".join(sorted(METHODS) + ["ss2", "ss3", "ss4"])
-    raise WorkbenchError(f"unknown method '{key}' (known: {known})", file=file, field=field)
+    raise WorkbenchError(f"unknown method '{key}' (known: {known}){plugins.missing_hint()}", file=file, field=field)
 
 
 def make_method(key: str, renderer: Renderer, params: dict[str, Any] | None = None, seed: int = 0) -> Method:
