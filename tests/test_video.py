@@ -163,6 +163,7 @@ def test_video_from_session_with_zoom_and_eval_row(tmp_path, gpu):
 @pytest.mark.parametrize("opts, field", [
     (["--fps", "0"], "--fps"),
     (["--fps", "nan"], "--fps"),
+    (["--crf", "52"], "--crf"),
     (["--rows", "color,sharp"], "--rows"),
     (["--rows", "color,color"], "--rows"),
     (["--zoom", "1,2,3"], "--zoom"),

@@ -384,7 +384,7 @@ def cmd_video(args: argparse.Namespace) -> int:
     path, layout, frames = make_video(args.target, args.out, methods=args.methods, frames=args.frames,
                                       size=args.size, fps=args.fps, rows=args.rows, zoom=args.zoom,
                                       gt_samples=args.gt_samples, progress=not args.quiet,
-                                      open_device=lambda: _open_device(args))
+                                      open_device=lambda: _open_device(args), crf=args.crf)
     if not args.quiet:
         w, h = layout.size
         print(f"wrote {path}: {len(frames)} frames (frames {frames[0]}..{frames[-1]}), {w}x{h}, {args.fps:g} fps, "
@@ -500,6 +500,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--zoom", help="x,y,w,h: only this region of every image (top-left origin), magnified")
     v.add_argument("--gt-samples", type=int, help="ground-truth samples per pixel (sessions only; default the "
                    "session's)")
+    v.add_argument("--crf", type=int, default=18, help="H.264 constant rate factor: 0 lossless .. 51, lower is "
+                   "better and larger (default 18)")
     _device_option(v)
     v.add_argument("--quiet", action="store_true")
     v.set_defaults(func=cmd_video)

@@ -18,7 +18,7 @@ grey and says why.
 From a session the methods render frame by frame from its start, with its ground truth (at
 `--gt-samples`, cached as for `run`); from a recording (`workbench run --record`) every image
 is read back, nothing renders (no renderer, no OpenCL). Encoded by ffmpeg from the
-`imageio-ffmpeg` wheel (which bundles its own binary), libx264, yuv420p, CRF 18; the size is
+`imageio-ffmpeg` wheel (which bundles its own binary), libx264, yuv420p, CRF 18 (`--crf`); the size is
 the grid's, rounded up to even (H.264's 4:2:0 needs it) with dark padding, never resampled.
 The file is written to a temp file beside the target and renamed at the end: a failure or an
 interrupt leaves no file behind.
@@ -77,6 +77,12 @@ def check_out(path: str) -> Path:
     if not out.parent.is_dir():
         raise WorkbenchError(f"folder '{out.parent}' does not exist", field="--out")
     return out
+
+
+def check_crf(crf: int) -> int:
+    if not 0 <= crf <= 51:
+        raise WorkbenchError(f"must be at least 0 (lossless) and at most 51, got {crf}", field="--crf")
+    return crf
 
 
 def check_fps(fps: float) -> float:
@@ -304,7 +310,7 @@ def compose(layout: Layout, t: int, images: dict[str, tuple[np.ndarray, np.ndarr
 
 
 def write_video(source: RecordingFrames | SessionFrames, layout: Layout, frames: list[int], out: Path, fps: float,
-                progress: bool = True) -> Path:
+                progress: bool = True, crf: int = CRF) -> Path:
     """Encode the grid of each frame into `out` (atomically); returns `out`."""
     import imageio_ffmpeg
     from tqdm import tqdm
@@ -319,7 +325,7 @@ def write_video(source: RecordingFrames | SessionFrames, layout: Layout, frames:
         os.close(fd)
         writer = imageio_ffmpeg.write_frames(tmp, (W, H), fps=fps, codec="libx264", pix_fmt_in="rgb24",
                                              pix_fmt_out="yuv420p", quality=None, macro_block_size=1,
-                                             output_params=["-crf", str(CRF), "-preset", "medium",
+                                             output_params=["-crf", str(crf), "-preset", "medium",
                                                             "-movflags", "+faststart"],
                                              ffmpeg_log_level="error")
         writer.send(None)
@@ -366,11 +372,12 @@ def _term_raises() -> Any:
 
 def make_video(target: str, out: str, methods: str | None = None, frames: int | None = None, size: str | None = None,
                fps: float = 10.0, rows: str = "color,diff", zoom: str | None = None, gt_samples: int | None = None,
-               progress: bool = True, open_device: Any = None) -> tuple[Path, Layout, list[int]]:
+               progress: bool = True, open_device: Any = None, crf: int = CRF) -> tuple[Path, Layout, list[int]]:
     """`workbench video`: every option checked before anything renders or is written;
     `open_device()` runs then, for a session only (a recording needs no device)."""
     out_path = check_out(out)
     fps = check_fps(fps)
+    crf = check_crf(crf)
     row_kinds = parse_rows(rows)
     src = open_target(target, {"size": size, "gt_samples": gt_samples})
     keys = src.methods
@@ -398,7 +405,7 @@ def make_video(target: str, out: str, methods: str | None = None, frames: int | 
     ts = list(range(src.start, src.start + n))
     if isinstance(src, SessionFrames) and open_device is not None:
         open_device()
-    write_video(src, layout, ts, out_path, fps, progress)
+    write_video(src, layout, ts, out_path, fps, progress, crf)
     return out_path, layout, ts
 
 
