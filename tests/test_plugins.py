@@ -356,5 +356,5 @@ def test_replay_without_the_plugin_file(copy, tutorial, tmp_path, capsys):
     rc = main(["replay", str(tmp_path / "out" / "mine.zarr"), "--screenshot", str(tmp_path / "s.png")])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and not (tmp_path / "s.png").exists(), err
-    assert f"unknown method 'taa_wide'" in err and f"the recording's plugin file '{tmp_path / 'taa_wide.py'}' is not " \
+    assert "unknown method 'taa_wide'" in err and f"the recording's plugin file '{tmp_path / 'taa_wide.py'}' is not " \
         "there (give it with --plugin)" in err, err
