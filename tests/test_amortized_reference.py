@@ -139,7 +139,7 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
         # The update pass from the kernel's ε^ (checked against res.eps_hat in test_residual).
         upd = ref.amortized_frame(inp, state, prm, W, H, eps_for_alpha=fo.maps["residual"].reshape(-1)) \
             if m.dynamic else res
-        got = dict(color=fo.color.reshape(-1, 3).astype(np.float64), fail=fail,
+        got = dict(color=m.color.get().reshape(-1, 3).astype(np.float64), fail=fail,  # eq. 20, before "resolve"
                    evals=fo.evals.reshape(-1), n_next=fo.maps["N"].reshape(-1),
                    alpha=fo.maps["alpha"].reshape(-1).astype(np.float64),
                    buffers=m.buffers.get().reshape(-1, n, 4).copy(), n_buf=m.n_buf[0].get().copy(),

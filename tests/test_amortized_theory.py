@@ -552,7 +552,7 @@ def test_state_bytes_and_residual_map(gpu, brick_pan):
     cases = [(brick_pan, "auto", base), (light, "auto", base + residual),
              (brick_pan, "on", base + residual), (light, "off", base)]
     for scene, mode, per_px in cases:
-        m = AmortizedSupersampling(renderer(scene, (w, h), gpu), seed=0, residual=mode, shading="paper")
+        m = AmortizedSupersampling(renderer(scene, (w, h), gpu), seed=0, residual=mode, shading="paper", edges="off")
         assert m.state_bytes() == per_px * n, (scene.name, mode, m.state_bytes() / n)
         # The figure is what is allocated: the buffers, N and, only when dynamic, the ring.
         held = m.buffers.nbytes + sum(b.nbytes for b in m.n_buf) + (m.ring.nbytes if per_px > base else 0)
@@ -564,7 +564,7 @@ def test_state_bytes_and_residual_map(gpu, brick_pan):
         assert ("residual" in out.maps) == (per_px > base), (scene.name, mode, sorted(out.maps))
         assert {"eval", "N", "alpha", "fail"} <= set(out.maps)
     # The default where shading changes relights the static layer: 2 half4 planes per buffer, no residual.
-    m = AmortizedSupersampling(renderer(light, (w, h), gpu), seed=0)
+    m = AmortizedSupersampling(renderer(light, (w, h), gpu), seed=0, edges="off")
     assert m.relight and not m.dynamic and m.state_bytes() == (2 * K * 4 * 2 + 2) * n
     assert m.buffers.nbytes + sum(b.nbytes for b in m.n_buf) == m.state_bytes()
     assert "residual" not in m.render(0).maps

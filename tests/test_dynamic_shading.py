@@ -59,9 +59,10 @@ def test_light_switch_is_followed_within_three_frames(gpu):
 
 @pytest.mark.parametrize("name", ["brick_pan"])
 def test_static_scenes_keep_the_colour_buffers(gpu, name):
-    """Where shading does not change, `auto` keeps the paper's colour buffers (34 B/px, no residual)."""
+    """Where shading does not change, `auto` keeps the paper's colour buffers (34 B/px, no residual);
+    a wall that fills the view has no silhouettes, so no edge history either."""
     sess = session.load(SESSIONS / f"{name}.toml")
     r = Renderer(sess.scene, 32, 24)
     m = make_method("amortized", r, {})
     assert not sess.scene.dynamic_shading and not m.relight and not m.dynamic
-    assert m.state_bytes() == 34 * 32 * 24
+    assert not m.resolve and m.state_bytes() == 34 * 32 * 24

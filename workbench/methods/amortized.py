@@ -29,10 +29,19 @@ frame it happens. `paper` keeps the paper's colour buffers with the residual bou
 22-27), as Figs. 10 and 12 show it; static scenes use the colour buffers either way (`auto`).
 docs/dynamic-shading.md has the measurements.
 
+Silhouettes (`edges`, beyond the paper). Where a buffer fails to reproject (silhouettes,
+disocclusion) the output has only the frame's own 1-5 samples, and edges flicker like 2×2
+supersampling (§8 leaves silhouettes to future work). `edges = resolve` (`auto`, the default:
+wherever the scene has silhouettes) adds pass
+"resolve" (shaders/amortized/resolve.cl): next to a failed buffer, a Catmull-Rom history of the
+output, clipped to the 3×3 box of this frame's outputs and kept only where its depth lies within
+the neighbourhood's, is blended in with weight 1 - β (less as the edge moves); elsewhere the output
+is untouched. The history is 8 B/px more state. `edges = off` is the paper's output.
+
 State at the paper's precision (§7): 4 half-float RGBA buffers (colour + view depth) = 32 B/px,
 N in two 8-bit ping-pong buffers = 2 B/px, and, only for dynamic shading with `shading = paper`,
 the 4 residuals in one signed 8-bit RGBA buffer = 4 B/px. Relit: 8 half-float RGBA planes
-(albedo + depth, normal + ks) = 64 B/px, and N: 66 B/px.
+(albedo + depth, normal + ks) = 64 B/px, and N: 66 B/px. The edge history adds 8 B/px (a half4).
 
 | parameter  | default     | meaning                                                           |
 |------------|-------------|-------------------------------------------------------------------|
@@ -43,6 +52,9 @@ the 4 residuals in one signed 8-bit RGBA buffer = 4 B/px. Relit: 8 half-float RG
 |            |             | (colour buffers, §6 residual); `auto`: relight if shading changes |
 | residual   | auto        | `paper` only: `auto`: only if shading changes (§6); `on` / `off`  |
 | adaptive   | on          | adaptive evaluation on failed reprojection (§5.3): `on` / `off`   |
+| edges      | auto        | `resolve`: clipped output history next to failed buffers; `off`;  |
+|            |             | `auto`: resolve where the scene has silhouettes                   |
+| beta       | 0.25        | weight of the frame's output where the edge history is used       |
 | depth_tol  | 0.01        | relative depth tolerance of the reprojection test                 |
 | points     | derived     | surfaces at x_c, x_q: `derived` (tangent plane) or `cast` (rays)   |
 """
@@ -70,12 +82,17 @@ class AmortizedSupersampling(Method):
                                  "changes", choices=("auto", "relight", "paper")),
         "residual": Param("auto", "residual buffers (§6), with shading = paper", choices=("auto", "on", "off")),
         "adaptive": Param("on", "adaptive evaluation (§5.3)", choices=("on", "off")),
+        "edges": Param("auto", "where buffers fail (silhouettes): accumulate a clipped history of the output "
+                               "(resolve) or show the frame's own samples (off, the paper); auto: resolve where the "
+                               "scene has silhouettes", choices=("auto", "resolve", "off")),
+        "beta": Param(0.25, "weight of the frame's output where the edge history is used", lo=0.0, hi=1.0),
         "depth_tol": Param(0.01, "relative depth tolerance", lo=0.0, hi=1.0),
         "points": Param("derived", "surfaces at x_c, x_q: sample's tangent plane (1 ray/px) or cast (3)",
                         choices=("derived", "cast")),
     }
 
     _table = None
+    _silhouettes: bool | None = None
 
     @property
     def relight(self) -> bool:
@@ -83,6 +100,21 @@ class AmortizedSupersampling(Method):
         lighting applied to each buffer's reconstruction, not at native resolution)."""
         mode = self.params["shading"]
         return self.r.scene.dynamic_shading if mode == "auto" else mode == "relight"
+
+    @property
+    def resolve(self) -> bool:
+        """Pass "resolve" runs (the edge history): asked for, or (auto) the scene has silhouettes:
+        more than one object, or background in view at its first frame. A wall that fills the view
+        has none, and keeps the paper's 34 B/px."""
+        mode = self.params["edges"]
+        if mode != "auto":
+            return mode == "resolve"
+        if self._silhouettes is None:
+            sc = self.r.scene
+            self._silhouettes = len(sc.objects) > 1 or bool(
+                (self.r.cast(0, self.r.pixel_centers()).p_obj.get()[:, 3] < 0).any())
+            self.r.take_counts()
+        return self._silhouettes
 
     @property
     def dynamic(self) -> bool:
@@ -107,6 +139,9 @@ class AmortizedSupersampling(Method):
         self.aux = g.empty((n, 4), np.float32)
         self.fail = g.empty((n,), np.uint8)
         self.color = g.empty((n, 3), np.float32)  # packed rgb: FrameOutput.color as read
+        resolve = self.resolve
+        self.history = [g.zeros((n * 4 if resolve else 4,), np.float16) for _ in range(2)]  # edge history ping-pong
+        self.resolved = g.empty((n, 3) if resolve else (1, 3), np.float32)
         self.alpha = g.empty((n,), np.float32)
         self.evals = g.empty((n,), np.uint8)
         self.e_min = g.empty((n,) if self.dynamic else (1,), np.int8)  # residual scratch (eq. 24)
@@ -121,7 +156,8 @@ class AmortizedSupersampling(Method):
 
     def state_bytes(self) -> int:
         n = self.r.width * self.r.height
-        return int(self.buffers.nbytes) + 2 * n + (4 * n if self.dynamic else 0)
+        resolve = 8 * n if self.resolve else 0  # the edge history (half4; the pong is scratch)
+        return int(self.buffers.nbytes) + 2 * n + (4 * n if self.dynamic else 0) + resolve
 
     def alpha_slice(self) -> tuple[np.ndarray, int]:
         """α_τb(v_x, v_y) on the table's v grid at this run's τ_b (bilinear in the kernel)."""
@@ -189,6 +225,16 @@ class AmortizedSupersampling(Method):
               extra, extra_base, sl, np.int32(n_v), self.eps_hat, np.float32(self.params["tau_e"]), np.int32(w),
               np.int32(h), np.int32(i), np.int32(has_buffer), self.buffers, n_next, self.color, self.alpha, self.evals,
               self.static, self.b_tilde2, extra_static)
+        color = self.color
+        self.surface = surf_s  # the frame's sample surface (what "resolve" read; kept for tests and tools)
+        if self.resolve:
+            g.run("resolve", g.kernel("amortized/resolve.cl", "resolve", defines), (w, h), self.color, self.fail,
+                  surf_s.p_obj, surf_s.n_obj, frames, r.frame(self.last_t if have else t), self.history[0],
+                  np.int32(w), np.int32(h), np.int32(have), np.float32(self.params["beta"]),
+                  np.float32(self.params["depth_tol"]), self.history[1],
+                  self.resolved, local_size=None)
+            self.history.reverse()
+            color = self.resolved
         self.n_buf.reverse()
         self.tau[i] = t
         if self.params["adaptive"] == "on":
@@ -205,7 +251,7 @@ class AmortizedSupersampling(Method):
         }
         if self.dynamic:
             maps["residual"] = self.eps_hat.get().reshape(h, w)
-        return self._rgb(self.color), evals, maps
+        return self._rgb(color), evals, maps
 
     def _lanes(self, taus: list[int]) -> np.ndarray:
         """The four buffers' frames as float4 lanes (see gather.cl): intrinsics, then per object

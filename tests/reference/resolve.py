@@ -1,0 +1,79 @@
+"""NumPy reference of pass "resolve" (shaders/amortized/resolve.cl, edges = resolve): the edge
+history of amortized supersampling, in float64.
+
+Per pixel p with centre x_c:
+  unstable   some buffer of p or of a 3×3 neighbour failed step 3 (fail != 0)
+  x_prev     the sample point's screen position at t−1 plus (x_c − its position at t); on a miss,
+             the point 1e4 along the ray through x_c
+  history    Catmull-Rom at x_prev − ½ (reference/taa.py), used when unstable, inside the frustum,
+             written (min depth of its bilinear texels > 0) and its bilinear depth within the range
+             of the 3×3 samples' depths (misses count as DEPTH_MAX) widened by depth_tol
+  clip       to the 3×3 box (per channel min / max) of this frame's outputs f
+  blend      b f + (1 − b) clip(history), b = min(1, β + MOTION_FADE |x_prev − x_c|)
+  write      history ← (output, the sample's depth or DEPTH_MAX), float16
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reference.jittered import screen_from_record
+from reference.taa import catmull_rom
+from workbench.render import DEPTH_MAX
+from workbench.scene import FRAME_LAYOUT as L
+
+MOTION_FADE = 0.5
+
+
+def _box(img: np.ndarray, width: int, height: int, fn) -> np.ndarray:
+    """fn (np.minimum / np.maximum) over the 3×3 window clamped to the image, of (n, c) values."""
+    a = img.reshape(height, width, -1)
+    pad = np.pad(a, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    out = a.copy()
+    for dy in range(3):
+        for dx in range(3):
+            out = fn(out, pad[dy : dy + height, dx : dx + width])
+    return out.reshape(len(img), -1)
+
+
+def resolve(color: np.ndarray, fail: np.ndarray, p_sample: np.ndarray, n_sample: np.ndarray, frame_now: np.ndarray,
+            frame_prev: np.ndarray, history: np.ndarray, width: int, height: int, have_history: bool, beta: float,
+            depth_tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(output (n, 3), new history (n, 4) float16, used (n,) bool: the history entered the output)."""
+    n = width * height
+    f = np.asarray(color, np.float64).reshape(n, 3)
+    obj = np.asarray(p_sample)[:, 3].astype(np.int64)
+    ys, xs = np.divmod(np.arange(n), width)
+    xc = np.stack([xs + 0.5, ys + 0.5], axis=1)
+    unstable = _box((np.asarray(fail) != 0).astype(np.float64)[:, None], width, height, np.maximum)[:, 0] > 0
+    p = np.asarray(p_sample, np.float64)[:, :3]
+    s_now = screen_from_record(frame_now, obj, p)
+    s_prev = screen_from_record(frame_prev, obj, p)
+    sp = s_prev[:, :2] + (xc - s_now[:, :2])
+    # Misses: the point far along the ray through x_c (frame.cl ray_dir: R^T K^-1 [x, y, 1]).
+    fr = np.asarray(frame_now, np.float64)
+    fx, fy, cx, cy = fr[L["FR_INTR"]]
+    cam = fr[L["FR_CAM"] : L["FR_CAM"] + 3, :3]
+    d = np.stack([(xc[:, 0] - cx) / fx, (xc[:, 1] - cy) / fy, np.ones(n)], axis=1) @ cam
+    far = fr[L["FR_EYE"], :3] + 1e4 * d
+    frp = np.asarray(frame_prev, np.float64)
+    cp = far @ frp[L["FR_CAM"] : L["FR_CAM"] + 3, :3].T + frp[L["FR_CAM"] : L["FR_CAM"] + 3, 3]
+    pfx, pfy, pcx, pcy = frp[L["FR_INTR"]]
+    far_s = np.stack([pfx * cp[:, 0] / cp[:, 2] + pcx, pfy * cp[:, 1] / cp[:, 2] + pcy], axis=1)
+    miss = obj < 0
+    sp[miss] = far_s[miss]
+    zp = np.where(miss, cp[:, 2], s_prev[:, 2])
+    inside = (zp > 1e-6) & (sp[:, 0] >= 0) & (sp[:, 1] >= 0) & (sp[:, 0] < width) & (sp[:, 1] < height)
+    hist = np.asarray(history, np.float64).reshape(n, 4)
+    rgb, depth, min_depth = catmull_rom(hist, width, height, sp - 0.5)
+    ds = np.where(miss, DEPTH_MAX, np.asarray(n_sample, np.float64)[:, 3])[:, None]
+    dlo = _box(ds, width, height, np.minimum)[:, 0]
+    dhi = _box(ds, width, height, np.maximum)[:, 0]
+    ok = (have_history & unstable & inside & (min_depth > 0) & (depth >= dlo * (1 - depth_tol))
+          & (depth <= dhi * (1 + depth_tol)))
+    lo, hi = _box(f, width, height, np.minimum), _box(f, width, height, np.maximum)
+    clipped = np.clip(rgb, lo, hi)
+    b = np.minimum(1.0, beta + MOTION_FADE * np.linalg.norm(sp - xc, axis=1))[:, None]
+    out = np.where(ok[:, None], b * f + (1 - b) * clipped, f)
+    new_hist = np.concatenate([out, ds], axis=1).astype(np.float16)
+    return out, new_hist, ok

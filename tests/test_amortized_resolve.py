@@ -1,0 +1,77 @@
+"""Pass "resolve" (edges = resolve): the amortized method's edge history against its NumPy
+reference (tests/reference/resolve.py) over frames of a still camera (teapot: silhouettes, a
+moving light) and of a moving camera and object (a panning box over the wall), from the
+method's own inputs; and what it is for: silhouettes improve, the interior is left as it was."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from conftest import SESSIONS, camera_table
+from reference import resolve as ref
+
+from workbench.methods.amortized import AmortizedSupersampling
+from workbench.render import Renderer
+from workbench.scene import Scene
+
+W, H = 48, 36
+
+
+def _scene(name: str) -> Scene:
+    if name == "teapot":
+        return Scene.load(SESSIONS / "scenes" / "teapot.toml")
+    sc = Scene.load(SESSIONS / "scenes" / "disocclusion.toml")
+    data = copy.deepcopy(sc.raw)
+    data["objects"][1]["motion"] = {"type": "translate", "velocity": [0.15, 0.03, 0]}
+    cam = {"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40, "motion": {"type": "pan", "velocity": [-0.04, 0.02, 0]}}
+    return Scene.from_dict(data, file="<test>").with_camera(camera_table(cam))
+
+
+@pytest.mark.parametrize("name", ["teapot", "pan-box"])
+def test_resolve_matches_reference(gpu, name):
+    """Output to 1e-4 and history to one half-float step where kernel and reference take the same
+    decision; the decision (history used or not) differs on at most 0.5 % of pixels (float32
+    against float64 at the depth-range and frustum thresholds), and is taken on enough pixels to matter."""
+    sc = _scene(name)
+    r = Renderer(sc, W, H)
+    m = AmortizedSupersampling(r, seed=3)
+    used_total = 0
+    last = None
+    for t in range(8):
+        hist_before = m.history[0].get().reshape(-1, 4).copy()
+        out = m.render(t)
+        f = m.color.get().reshape(-1, 3)
+        got = out.color.reshape(-1, 3).astype(np.float64)
+        want, want_hist, used = ref.resolve(
+            f, m.fail.get(), m.surface.p_obj.get(), m.surface.n_obj.get(), sc.frame_record(t, W, H),
+            sc.frame_record(last if last is not None else t, W, H), hist_before, W, H, last is not None,
+            m.params["beta"], m.params["depth_tol"])
+        kernel_used = np.any(np.abs(got - f) > 0, axis=1)
+        differ = kernel_used != (used & np.any(np.abs(want - f) > 0, axis=1))
+        assert differ.mean() <= 0.005, (t, differ.sum())
+        same = ~differ
+        np.testing.assert_allclose(got[same], want[same], rtol=0, atol=1e-4, err_msg=f"frame {t}")
+        new_hist = m.history[0].get().reshape(-1, 4).astype(np.float64)
+        np.testing.assert_allclose(new_hist[same], want_hist[same].astype(np.float64), rtol=2e-3, atol=1e-4)
+        used_total += int(used.sum())
+        last = t
+    assert used_total > 0.02 * W * H * 7, used_total
+
+
+def test_resolve_only_touches_unstable_pixels(gpu):
+    """edges = off gives the paper's output; resolve changes only pixels next to a failed buffer."""
+    sc = _scene("teapot")
+    a = AmortizedSupersampling(Renderer(sc, W, H), seed=3)
+    b = AmortizedSupersampling(Renderer(sc, W, H), seed=3, edges="off")
+    for t in range(6):
+        oa, ob = a.render(t), b.render(t)
+    fail = ob.maps["fail"] != 0
+    near = np.zeros_like(fail)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            near |= np.roll(np.roll(fail, dy, 0), dx, 1)
+    changed = np.any(oa.color != ob.color, axis=-1)
+    assert changed.any() and not (changed & ~near).any()
+    assert a.state_bytes() == b.state_bytes() + 8 * W * H
