@@ -51,7 +51,12 @@ def test_settings_sweep_each_knob():
     assert [x.label for x in bench.settings(s, sweep=False)] == list(s.methods)
     dyn = tiny_session(SESSIONS / "moving_light.toml", methods=("amortized",))
     assert dyn.scene.dynamic_shading
-    assert {x.label for x in bench.settings(dyn)} >= {f"amortized tau_e={v:g}" for v in (0.005, 0.01, 0.05)}
+    # There the default relights the static layer (no τ_ε): the sweep runs the paper's colour buffers,
+    # and the paper's form and edges are variants beside the default.
+    labels = {x.label for x in bench.settings(dyn)}
+    assert labels >= {f"amortized shading=paper tau_e={v:g}" for v in bench.SWEEPS["amortized"]["tau_e"]}
+    assert {"amortized shading=paper", "amortized edges=off"} <= labels
+    assert all(x.param_dict.get("shading") == "paper" for x in bench.settings(dyn) if "tau_e" in x.param_dict)
     dyn.params["amortized"] = {"residual": "off"}
     assert not any("tau_e" in x.label for x in bench.settings(dyn)), "residual off: τ_ε does nothing"
     s.params["amortized"] = {"residual": "on"}
@@ -285,3 +290,14 @@ def test_bench_reports_device_memory(tiny_bench):
     assert "device B/px" in md and "state B/px" in md
     assert f"INFO brick_pan: {float(a['device_bytes_per_pixel']):.1f} B/px of device memory held by the method" in md
     assert "NOT TESTED amortized >= ss4 on two thirds of the sessions" in md and "(bar 2 of 3)" not in md
+
+
+def test_bench_reports_default_and_best_setting(tiny_bench):
+    """§6.2 picks τ_ε by the best PSNR: the bars state the default beside the best of the amortized settings."""
+    out, rows = tiny_bench
+    amo = [r for r in rows if r["key"] == "amortized" and r["psnr"] not in (None, "")]
+    best = max(amo, key=lambda r: float(r["psnr"]))
+    default = next(r for r in amo if r["method"] == "amortized")
+    md = (out / "bench.md").read_text()
+    line = next(x for x in md.splitlines() if "amortized default" in x)
+    assert f"default {float(default['psnr']):.2f} dB; best of {len(amo)} settings {float(best['psnr']):.2f} dB" in line

@@ -49,12 +49,15 @@ PAPER_BYTES_PER_PIXEL = 27e6 / (1024 * 768)  # §7: 27 MB extra at 1024×768 ≈
 # The knob of each method and the values swept besides the session's own (issue 6 part 1).
 SWEEPS: dict[str, dict[str, tuple[float, ...]]] = {
     "jittered": {"alpha": JITTERED_SWEEP},
-    "amortized": {"tau_b": (0.1, 0.15, 0.3, 0.5), "tau_e": (0.005, 0.01, 0.05)},
+    "amortized": {"tau_b": (0.1, 0.15, 0.3, 0.5), "tau_e": (0.005, 0.01, 0.02, 0.05)},
     "taa": {"alpha": (0.05, 0.2)},
 }
 # Choices that are not a knob to sweep but change the cost: amortized with its two extra rays per
 # pixel cast (exact at silhouettes) against the surfaces derived from the sample (the default).
-VARIANTS: dict[str, dict[str, tuple[str, ...]]] = {"amortized": {"points": ("cast",)}}
+# Where shading changes: the paper's colour buffers with the residual (shading = paper) beside the
+# relit default; where there are silhouettes: the paper's edges (edges = off) beside the history.
+VARIANTS: dict[str, dict[str, tuple[str, ...]]] = {"amortized": {"points": ("cast",), "shading": ("paper",),
+                                                                 "edges": ("off",)}}
 STRATIFIED = ("ss2", "ss3", "ss4")
 # `workbench bench` with no session: the paper's three brick motions (§7, Fig. 11).
 DEFAULT_SESSIONS = [Path(__file__).resolve().parent.parent / "sessions" / f"brick_{m}.toml"
@@ -106,18 +109,30 @@ def settings(session: Session, sweep: bool = True) -> list[Setting]:
         for name, values in SWEEPS.get(key, {}).items():
             if name not in cls.PARAMS:
                 continue
-            residual = base.get("residual", "auto")
-            if key == "amortized" and name == "tau_e" and not (
-                    residual == "on" or (residual == "auto" and session.scene.dynamic_shading)):
-                continue  # no residual buffers (§6): τ_ε changes nothing
-            current = base.get(name, cls.PARAMS[name].default)
+            extra: dict[str, Any] = {}
+            if key == "amortized" and name == "tau_e":
+                # τ_ε bounds the paper's residual (§6): where shading changes and the default relights,
+                # the sweep runs the paper's colour buffers (shading = paper), as §6.2 tunes them.
+                shading, residual = base.get("shading", "auto"), base.get("residual", "auto")
+                dynamic = session.scene.dynamic_shading
+                relit = shading == "relight" or (shading == "auto" and dynamic)
+                if relit and dynamic and residual != "off":
+                    extra = {"shading": "paper"}
+                elif relit or not (residual == "on" or (residual == "auto" and dynamic)):
+                    continue  # no residual buffers: τ_ε changes nothing
+            current = base.get(name, cls.PARAMS[name].default) if not extra else None
             for v in values:
                 if v == current:
                     continue
-                p = dict(base, **{name: v})
-                out.append(Setting(f"{key} {name}={v:g}", key, tuple(sorted(p.items()))))
+                p = dict(base, **extra, **{name: v})
+                label = " ".join(f"{k}={x}" for k, x in extra.items())
+                out.append(Setting(f"{key} {label + ' ' if label else ''}{name}={v:g}", key, tuple(sorted(p.items()))))
         for name, choices in VARIANTS.get(key, {}).items():
             for v in choices:
+                if key == "amortized" and name == "shading" and not session.scene.dynamic_shading:
+                    continue  # static shading: both modes keep the colour buffers
+                if key == "amortized" and name == "edges" and len(session.scene.objects) < 2:
+                    continue  # one object: no silhouettes between objects to resolve
                 if name in cls.PARAMS and v != base.get(name, cls.PARAMS[name].default):
                     p = dict(base, **{name: v})
                     out.append(Setting(f"{key} {name}={v}", key, tuple(sorted(p.items()))))
@@ -282,6 +297,12 @@ def bars(rows: list[dict[str, Any]]) -> list[str]:
             beats_ss4 += d >= 0
             n_ss4 += 1
             out.append(f"INFO {s}: amortized - ss4 = {d:+.2f} dB")
+        # §6.2: "we simply select τ_ε that achieves the best PSNR": the default beside the best setting.
+        amo = [r for r in srows if r["key"] == "amortized" and r["psnr"] is not None]
+        if len(amo) > 1 and a["psnr"] is not None:
+            b = max(amo, key=lambda r: r["psnr"])
+            out.append(f"INFO {s}: amortized default {a['psnr']:.2f} dB; best of {len(amo)} settings "
+                       f"{b['psnr']:.2f} dB ({b['params'] or 'default'})")
         e = a["evals_per_pixel"]
         out.append(f"{'PASS' if e <= 1.2 else 'FAIL'} {s}: {e:.3f} evals/px (bar 1.2)")
         for col, what in (("ms", "sum of passes"), ("wall", "wall time")):
