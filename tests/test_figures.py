@@ -136,6 +136,11 @@ def test_fig11_fig12_psnr_per_session(quick, name):
             assert m["frames"] == s["quality_frames"], key
             assert all(10 < p < 80 for p in m["psnr"]), (key, m["psnr"])
         assert s["methods"]["ss4"]["psnr_mean"] > s["methods"]["noaa"]["psnr_mean"]
+    # Where shading changes, Fig. 12 shows the paper's form of amortized beside the default.
+    dynamic = [n for n, s in d["sessions"].items() if "amortized (paper)" in s["methods"]]
+    assert (name == "fig12") == bool(dynamic) and ("teapot" in dynamic if dynamic else True), dynamic
+    for n in dynamic:
+        assert d["sessions"][n]["methods"]["amortized (paper)"]["params"]["shading"] == "paper"
 
 
 def test_bad_options_write_nothing(tmp_path, capsys):

@@ -788,7 +788,7 @@ def _session_costs(s, sweep: bool) -> tuple[float, float, float]:
     from workbench.run import JITTERED_SWEEP
 
     w, h = s.size
-    frame = sum(frame_cost(k, w, h) for k in s.methods)
+    frame = sum(frame_cost(k, w, h) for _, k, _ in _psnr_entries(s))
     before = frame + (len(JITTERED_SWEEP) * frame_cost("jittered", w, h, s.frames)
                       if sweep and "jittered" in s.methods else 0.0)
     return gt_cost(w, h, s.gt_samples), before, frame
@@ -817,6 +817,18 @@ def _frame_ticker(progress: Progress, label: str, n_methods: int, before: float,
     return on_row
 
 
+PAPER_FORM = {"shading": "paper", "edges": "off"}  # the paper's method: colour buffers, residual, no edge history
+
+
+def _psnr_entries(s) -> list[tuple[str, str, dict[str, Any] | None]]:
+    """The session's methods, and where shading changes the paper's form of amortized beside the
+    default (its colour buffers and residual, §6, as the paper's Fig. 12 shows it)."""
+    out = [(k, k, s.params.get(k)) for k in s.methods]
+    if "amortized" in s.methods and s.scene.dynamic_shading:
+        out.append(("amortized (paper)", "amortized", dict(s.params.get("amortized") or {}, **PAPER_FORM)))
+    return out
+
+
 def _psnr_figure(fig_name: str, cfg: Config, out: Path, progress: Progress, title: str) -> list[Path]:
     from workbench.run import run
 
@@ -827,12 +839,13 @@ def _psnr_figure(fig_name: str, cfg: Config, out: Path, progress: Progress, titl
     for name in names:
         s, _ = _session_plan(name, cfg)
         gt, before, frame = _session_costs(s, cfg.sweep_jittered)
-        on_row = _frame_ticker(progress, f"{fig_name} {name}", len(s.methods), before, frame)
-        res = run(s, progress=False, sweep_jittered=cfg.sweep_jittered, on_row=on_row,
+        entries = _psnr_entries(s)
+        on_row = _frame_ticker(progress, f"{fig_name} {name}", len(entries), before, frame)
+        res = run(s, progress=False, sweep_jittered=cfg.sweep_jittered, on_row=on_row, settings=entries,
                   on_gt=lambda t, img, _name=name, _c=gt: progress.step(f"{fig_name} {_name} ground truth {t}", _c))
         summ = res.summary()
         methods = {}
-        for key in s.methods:
+        for key, _, _ in entries:
             pts = [(row.frame, row.psnr) for row in res.rows if row.method == key and row.psnr is not None]
             methods[key] = {"frames": [p[0] for p in pts], "psnr": [p[1] for p in pts],
                             "psnr_mean": summ["methods"][key]["psnr_mean"],
@@ -870,7 +883,7 @@ def _psnr_figure(fig_name: str, cfg: Config, out: Path, progress: Progress, titl
 
 METHOD_STYLE = {"noaa": {"color": "0.55"}, "jittered": {"color": "C1"}, "ss2": {"color": "#9ecae1"},
                 "ss3": {"color": "#4292c6"}, "ss4": {"color": "#08306b"}, "amortized": {"color": "C3", "lw": 2.0},
-                "taa": {"color": "C2"}}
+                "taa": {"color": "C2"}, "amortized (paper)": {"color": "C3", "ls": "--"}}
 
 
 def fig11_steps(cfg: Config) -> float:
