@@ -133,7 +133,8 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
             inp.shininess = r.d_shininess.get()
         prm = ref.Params(i=update_index(t, m.params["order"]), ring_slot=t % K, table=m._table,  # the table it used
                          tau_b=m.params["tau_b"], tau_e=m.params["tau_e"], depth_tol=m.params["depth_tol"],
-                         dynamic=m.dynamic, adaptive=m.params["adaptive"] == "on", relight=m.relight)
+                         dynamic=m.dynamic, adaptive=m.params["adaptive"] == "on", relight=m.relight,
+                         native=m.native)
         t0 = time.perf_counter()
         res = ref.amortized_frame(inp, state, prm, W, H)
         # The update pass from the kernel's ε^ (checked against res.eps_hat in test_residual).
@@ -185,13 +186,17 @@ def scenario(name: str):
         sc = Scene.load(SCENES / "moving_light.toml")
         cam = dict(sc.raw["camera"], motion={"type": "pan", "velocity": [0.02, -0.01, 0]})
         return sc.with_camera(camera_table(cam)), 10, {"depth_tol": 0.1, "shading": "relight"}
+    if name == "moving-light-native":  # §6's alternative: the albedo amortized, lit with the frame's sample
+        sc = Scene.load(SCENES / "moving_light.toml")
+        cam = dict(sc.raw["camera"], motion={"type": "pan", "velocity": [0.02, -0.01, 0]})
+        return sc.with_camera(camera_table(cam)), 8, {"depth_tol": 0.1, "shading": "native"}
     if name == "teapot-relight":  # several objects and materials, relit (the default where light moves)
         return Scene.load(SCENES / "teapot.toml"), 8, {}
     raise KeyError(name)
 
 
 SCENARIOS = ["pan-irregular", "disocclusion-round-robin", "disocclusion-cast", "disocclusion-pan-dynamic",
-             "moving-light-dynamic", "moving-light-relight", "teapot-relight"]
+             "moving-light-dynamic", "moving-light-relight", "moving-light-native", "teapot-relight"]
 _RUNS: dict[str, list[dict]] = {}
 
 
@@ -283,7 +288,8 @@ def test_buffers(frames):
     initialised = 0
     for f in frames:
         i, got, want = f["prm"].i, f["got"]["buffers"], f["upd"].buffers
-        planes = [(k, k) for k in range(K)] + ([(K + k, k) for k in range(K)] if f["prm"].relight else [])
+        two = f["prm"].relight and not f["prm"].native
+        planes = [(k, k) for k in range(K)] + ([(K + k, k) for k in range(K)] if two else [])
         for k, kb in planes:  # plane k of buffer kb
             if kb == i:
                 continue
@@ -299,7 +305,7 @@ def test_buffers(frames):
         ok = ~f["upd"].unsure("buffer")
         np.testing.assert_allclose(got[i][ok, :3].astype(np.float64), want[i][ok, :3].astype(np.float64),
                                    rtol=1e-3, atol=1e-4, err_msg=f"frame {f['t']}: b_{i}")
-        if f["prm"].relight:
+        if f["prm"].relight and not f["prm"].native:
             np.testing.assert_allclose(got[K + i][ok].astype(np.float64), want[K + i][ok].astype(np.float64),
                                        rtol=1e-3, atol=1e-4, err_msg=f"frame {f['t']}: b_{i}'s normal and ks")
     if frames[0]["prm"].adaptive:

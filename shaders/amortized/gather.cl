@@ -158,9 +158,15 @@ FM_INLINE float8 min_depth8(float8 a, float8 b, float8 c, float8 d, float8 fx, f
 // lit at frame t (relight8);
 // returns the bits of the lanes that passed. The fetch is bilinear_half4_min_depth (fetch.cl):
 // the depth test uses the interpolated depth, and a zero-depth texel of nonzero weight fails.
-// Both planes of a buffer (RELIGHT: NPLANES = 2) are read with the same addressing.
-#ifdef RELIGHT
+// Both planes of a buffer (RELIGHT: NPLANES = 2) are read with the same addressing. NATIVE (shading =
+// native, §6's alternative): the buffers hold the albedo alone (one plane) and step 3 lights it with
+// the frame's own sample's normal and ks, the dynamic layer at native resolution.
+#if defined(RELIGHT) && !defined(NATIVE)
 #define NPLANES 2
+#else
+#define NPLANES 1
+#endif
+#ifdef RELIGHT
 typedef struct {
     float8 px, py, pz;  // world position at x_c, frame t
     float8 inv[9];      // world->object rows of the pixel's object (the normal's map, frame.cl normal_to_world)
@@ -168,10 +174,12 @@ typedef struct {
     float8 shininess;   // the material's exponent (MaterialInfo.shininess)
     float3 eye, light, light_color;
     float ambient;
+#ifdef NATIVE
+    float8 sample_n[4];  // the frame's sample: bumped object-space normal, ks (native resolution)
+#endif
 } LightCtx;
 FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb);
 #else
-#define NPLANES 1
 typedef int LightCtx;
 #endif
 
@@ -300,11 +308,18 @@ FM_INLINE uint finish_reconstruct8(int8 on, uint live, float8 md, float8* v, flo
 #ifdef RELIGHT
     if (lc) {  // step 3 with the static layer: the buffer's reconstruction lit at frame t
         float8 rgb[3];
+#ifdef NATIVE
+        float8 vn[8] = {v[0], v[1], v[2], v[3], lc->sample_n[0], lc->sample_n[1], lc->sample_n[2], lc->sample_n[3]};
+        relight8(lc, vn, rgb);
+#else
         relight8(lc, v, rgb);
+#endif
         c0 = rgb[0]; c1 = rgb[1]; c2 = rgb[2];
     } else {
+#if NPLANES == 2
 #pragma unroll
         for (int c = 4; c < 8; ++c) acc[c] = okv ? acc[c] + w * v[c] : acc[c];
+#endif
     }
 #endif
     acc[0] = okv ? acc[0] + w * c0 : acc[0];
@@ -463,7 +478,8 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
                      __global float4* rw_b_tilde, __global float4* rw_f_tilde,
                      __global uchar* rw_fail, __global float4* rw_aux,
                      __global char4* rw_residual_ring, int ring_slot,
-                     __global const float* r_shininess, __global float4* rw_b_tilde2) {  // RELIGHT only
+                     __global const float* r_shininess, __global float4* rw_b_tilde2,
+                     __global const float4* r_sample_static) {  // RELIGHT only (NATIVE: the sample's static layer)
     int xb = get_global_id(0) * NL, y = get_global_id(1);
     if (xb >= width) return;
     int nvalid = fm_imin(NL, width - xb);
@@ -719,6 +735,16 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         lctx.eye = eye; lctx.light = fr_now[FR_LIGHT].xyz;
         float4 lcw = fr_now[FR_LIGHT_COLOR];
         lctx.light_color = lcw.xyz; lctx.ambient = lcw.w;
+#ifdef NATIVE
+        F8 sn[4];
+#pragma unroll
+        for (int j = 0; j < NL; ++j) {
+            float4 q = r_sample_static[2 * (y * width + fm_imin(xb + j, width - 1)) + 1];
+            sn[0].s[j] = q.x; sn[1].s[j] = q.y; sn[2].s[j] = q.z; sn[3].s[j] = q.w;
+        }
+#pragma unroll
+        for (int c = 0; c < 4; ++c) lctx.sample_n[c] = sn[c].v;
+#endif
     }
 #else
     const LightCtx* step3 = 0;
@@ -756,7 +782,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         float4 ba = (float4)(ba_[0].s[j], ba_[1].s[j], ba_[2].s[j], ba_[3].s[j]);
         float3 b_tilde = ba.w > 0.0f ? ba.xyz / ba.w : (float3)(0.0f);
         rw_b_tilde[p] = (float4)(b_tilde, ba.w);
-#ifdef RELIGHT
+#if NPLANES == 2
         float4 bb = (float4)(ba_[4].s[j], ba_[5].s[j], ba_[6].s[j], ba_[7].s[j]);
         rw_b_tilde2[p] = ba.w > 0.0f ? bb / ba.w : (float4)(0.0f);
 #endif

@@ -182,17 +182,23 @@ __kernel void update(__global const float4* r_sample,
 #pragma unroll
     for (int j = 0; j < NL; ++j) {
         int p = row + fm_imin(xb + j, width - 1);
+#ifdef NATIVE
+        float4 sa = r_sample_static[2 * p], sn = (float4)(0.0f), b2 = (float4)(0.0f);
+#else
         float4 sa = r_sample_static[2 * p], sn = r_sample_static[2 * p + 1], b2 = r_b_tilde2[p];
+#endif
         a0.s[j] = sa.x; a1.s[j] = sa.y; a2.s[j] = sa.z;
         m0.s[j] = sn.x; m1.s[j] = sn.y; m2.s[j] = sn.z; m3.s[j] = sn.w;
         c0.s[j] = b2.x; c1.s[j] = b2.y; c2.s[j] = b2.z; c3.s[j] = b2.w;
     }
     h0.v = float_to_half8(alpha * a0.v + one_a * btr.v) | (float_to_half8(alpha * a1.v + one_a * btg.v) << 16);
     h1.v = float_to_half8(alpha * a2.v + one_a * btb.v) | (float_to_half8(dq.v) << 16);
+#ifndef NATIVE  // NATIVE (shading = native): the albedo plane alone
     U8 g0, g1;
     g0.v = float_to_half8(alpha * m0.v + one_a * c0.v) | (float_to_half8(alpha * m1.v + one_a * c1.v) << 16);
     g1.v = float_to_half8(alpha * m2.v + one_a * c2.v) | (float_to_half8(alpha * m3.v + one_a * c3.v) << 16);
     __global uint2* plane_i2 = (__global uint2*)(rw_buffers + (size_t)(K + i_t) * npx * 4);
+#endif
 #endif
 
     // Step 3 (eq. 20) with the adaptive samples standing in for the buffers that failed (§5.3).
@@ -218,7 +224,9 @@ __kernel void update(__global const float4* r_sample,
 #ifdef RELIGHT
                     int e = base.s[j] + m - 1;
                     store_half4(rw_buffers + (size_t)k * npx * 4, p, r_extra_static[2 * e]);
+#ifndef NATIVE
                     store_half4(rw_buffers + (size_t)(K + k) * npx * 4, p, r_extra_static[2 * e + 1]);
+#endif
 #else
                     store_half4(rw_buffers + (size_t)k * npx * 4, p, ex);
 #endif
@@ -246,7 +254,7 @@ __kernel void update(__global const float4* r_sample,
     for (int j = 0; j < nvalid; ++j) {
         int p = row + xb + j;
         plane_i[p] = (uint2)(h0.s[j], h1.s[j]);
-#ifdef RELIGHT
+#if defined(RELIGHT) && !defined(NATIVE)
         plane_i2[p] = (uint2)(g0.s[j], g1.s[j]);
 #endif
         rw_color[3 * p] = cr.s[j];

@@ -118,6 +118,7 @@ class Params:
     dynamic: bool = False
     adaptive: bool = True
     relight: bool = False
+    native: bool = False  # relight with the albedo plane alone, lit with the sample's normal and ks
 
 
 @dataclass
@@ -430,7 +431,7 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
     ys, xs = np.divmod(np.arange(n), width)
     xc = np.stack([xs + 0.5, ys + 0.5], axis=1)
     planes = np.asarray(state.buffers).reshape(-1, n, 4).astype(np.float64)
-    second = (lambda k: planes[K + k]) if prm.relight else (lambda k: None)
+    second = (lambda k: planes[K + k]) if prm.relight and not prm.native else (lambda k: None)
 
     # eq. 15: one radius per buffer, from the Jacobian at the pixel center (½ where it misses).
     radius = np.full((n, K), 0.5)
@@ -459,7 +460,7 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
                                    width, height, second(k))
         b_num += rp.value[:, :3]
         b_w += rp.w
-        if prm.relight:
+        if rp.value2 is not None:
             b2_num += rp.value2
         step2.append(rp)
     b_tilde = np.where(b_w[:, None] > 0, b_num / np.where(b_w > 0, b_w, 1.0)[:, None], 0.0)
@@ -486,7 +487,8 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
         if prm.relight:  # w_k L_t(b_k(.)): each buffer's static layer lit at frame t
             ok = rp.ok
             wk = np.where(ok, rp.w, 1.0)[:, None]
-            a, b = rp.value / wk, rp.value2 / wk
+            a = rp.value / wk
+            b = np.asarray(inp.static, np.float64)[:, 1] if prm.native else rp.value2 / wk
             lit = relight(a[:, :3], b[:, :3], b[:, 3], inp.frame_now, oc, pc[:, :3], nc[:, :3], inp.shininess)
             f_num += np.where(ok[:, None], rp.w[:, None] * lit, 0.0)
         else:
@@ -633,8 +635,9 @@ def amortized_frame(inp: Inputs, state: State, prm: Params, width: int, height: 
     if prm.relight:  # eq. 12 on the static layer: albedo (+ depth), then normal + ks
         st = np.asarray(inp.static, np.float64)
         buffers[prm.i] = blend(st[:, 0], g["b_tilde"], alpha, depth_q)
-        mix = alpha[:, None] * st[:, 1] + (1.0 - alpha[:, None]) * g["b_tilde2"]
-        buffers[K + prm.i] = mix.astype(np.float16)
+        if not prm.native:
+            mix = alpha[:, None] * st[:, 1] + (1.0 - alpha[:, None]) * g["b_tilde2"]
+            buffers[K + prm.i] = mix.astype(np.float16)
     else:
         buffers[prm.i] = blend(np.asarray(inp.sample, np.float64), g["b_tilde"], alpha, depth_q)  # eq. 12
     color, evals = output(inp.sample, g["f_tilde"], g["fail"], inp.extra, alpha, prm.adaptive)  # eq. 20
@@ -646,7 +649,8 @@ def amortized_frame(inp: Inputs, state: State, prm: Params, width: int, height: 
                 take = bits[:, k]
                 if prm.relight:
                     buffers[k][take] = np.asarray(inp.extra_static[take, k, 0], np.float64).astype(np.float16)
-                    buffers[K + k][take] = np.asarray(inp.extra_static[take, k, 1], np.float64).astype(np.float16)
+                    if not prm.native:
+                        buffers[K + k][take] = np.asarray(inp.extra_static[take, k, 1], np.float64).astype(np.float16)
                 else:
                     buffers[k][take] = np.asarray(inp.extra[take, k], np.float64).astype(np.float16)
     n_next, n_raw = update_n(rate, g["n_fetch"])  # eq. 8

@@ -79,7 +79,8 @@ class AmortizedSupersampling(Method):
         "order": Param("irregular", "update sequence", choices=("irregular", "round_robin")),
         "shading": Param("auto", "changing shading: relight the amortized static layer every frame, or the "
                                  "paper's colour buffers with the residual (§6); auto: relight where shading "
-                                 "changes", choices=("auto", "relight", "paper")),
+                                 "changes; native: the static layer amortized, lit with the frame's own sample "
+                                 "(§6's alternative)", choices=("auto", "relight", "native", "paper")),
         "residual": Param("auto", "residual buffers (§6), with shading = paper", choices=("auto", "on", "off")),
         "adaptive": Param("on", "adaptive evaluation (§5.3)", choices=("on", "off")),
         "edges": Param("auto", "where buffers fail (silhouettes): accumulate a clipped history of the output "
@@ -99,7 +100,13 @@ class AmortizedSupersampling(Method):
         """The static layer is amortized and lit every frame (no lag: §6's first option, with the
         lighting applied to each buffer's reconstruction, not at native resolution)."""
         mode = self.params["shading"]
-        return self.r.scene.dynamic_shading if mode == "auto" else mode == "relight"
+        return self.r.scene.dynamic_shading if mode == "auto" else mode in ("relight", "native")
+
+    @property
+    def native(self) -> bool:
+        """§6's alternative: only the albedo is amortized; the dynamic layer (lighting, with the
+        sample's own bumped normal and ks) is evaluated at native resolution every frame."""
+        return self.params["shading"] == "native"
 
     @property
     def resolve(self) -> bool:
@@ -127,7 +134,7 @@ class AmortizedSupersampling(Method):
     def reset(self) -> None:
         g, n = self.r.gpu, self.r.width * self.r.height
         # b_0..b_3 planes: rgb + depth_view; relit: albedo + depth_view, then 4 planes of normal + ks
-        self.buffers = g.zeros(((2 * K if self.relight else K) * n * 4,), np.float16)
+        self.buffers = g.zeros(((2 * K if self.relight and not self.native else K) * n * 4,), np.float16)
         self.n_buf = [g.zeros((n,), np.uint8), g.zeros((n,), np.uint8)]  # N ping-pong
         self.static = g.zeros((2 * n, 4) if self.relight else (1, 4), np.float32)  # the sample's static layer
         self.b_tilde2 = g.zeros((n, 4) if self.relight else (1, 4), np.float32)  # b~'s normal + ks
@@ -180,6 +187,8 @@ class AmortizedSupersampling(Method):
             d["DERIVED"] = 1
         if self.relight:
             d["RELIGHT"] = 1
+        if self.native:
+            d["NATIVE"] = 1
         return d
 
     def _render(self, t: int):
@@ -210,7 +219,7 @@ class AmortizedSupersampling(Method):
         g.run("gather", k_gather, (-(-w // 8), h), surf_c.p_obj, surf_c.n_obj, surf_q.p_obj, surf_q.n_obj, sample, frames,
               lanes, self.buffers, n_prev, np.int32(w), np.int32(h), np.int32(i), np.float32(self.params["depth_tol"]),
               np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail, self.aux, self.ring, np.int32(t % K),
-              r.d_shininess, self.b_tilde2)
+              r.d_shininess, self.b_tilde2, self.static)
 
         # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
         extra, extra_base, extra_static = self._adaptive_samples(t)
