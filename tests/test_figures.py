@@ -143,6 +143,17 @@ def test_fig11_fig12_psnr_per_session(quick, name):
         assert d["sessions"][n]["methods"]["amortized (paper)"]["params"]["shading"] == "paper"
 
 
+def test_fig13_shading_modes(quick):
+    """Fig. 13 analogue: the three shading modes on the teapot, each with its PSNR and state; the relit
+    static layer beats lighting the frame's own (aliased) bumps at native resolution."""
+    d = load(quick, "fig13")
+    q = d["quality"]
+    assert list(q) == ["paper", "native", "relight"]
+    assert all(10 < v["psnr"] < 80 for v in q.values()), q
+    assert q["relight"]["psnr"] > q["native"]["psnr"], q
+    assert q["relight"]["state_bytes_per_pixel"] > q["native"]["state_bytes_per_pixel"]
+
+
 def test_bad_options_write_nothing(tmp_path, capsys):
     """An unknown figure or a bad size: one line naming the option, exit 2, nothing written."""
     out = tmp_path / "figs"

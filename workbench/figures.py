@@ -14,6 +14,7 @@ plotted numbers, with the settings that produced them) atomically into the outpu
 | fig10  | the τ_ε trade-off: aliasing vs lag (§6)                  | `amortized` on moving_light, τ_ε sweep   |
 | fig11  | PSNR over frames per method, brick pan/rotate/zoom (§7)  | `run` of the three brick sessions        |
 | fig12  | PSNR over frames per method, the other scenes (§7)       | `run` of every other shipped session     |
+| fig13  | changing shading: paper, native lighting, relit (§6)     | teapot, the three `shading` modes        |
 
 Sizes: `Config.default` is what `workbench figures` uses (session resolution 256×192, 256-sample
 ground truth; 12 min measured on the shared 2-core machine at load 2–6, to stay under 30 when busier);
@@ -100,6 +101,8 @@ class Config:
     tau_e: tuple[float, ...] = (0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 1.0)
     tau_e_frames: int = 21  # the light orbits from frame 0; frames 16 and 20 share moving_light's ground truth
     tau_e_measure: tuple[int, ...] = (16, 20)
+    # fig13 (teapot): the shading modes at one frame of an orbiting light
+    shading_frame: int = 28
     # fig11/12: overrides of the shipped sessions (None: the session's own)
     session_frames: int | None = None
     session_quality_every: int | None = None
@@ -117,6 +120,7 @@ class Config:
                       drift_size=(96, 72), drift_frames=41, drift_every=8, drift_gt_samples=16,
                       tau_b=(0.07, 0.15, 0.3, 1.0), tau_b_frames=13, tau_b_measure=(8, 12), blur_ss=4,
                       eval_frame=8, tau_e=(0.005, 0.02, 0.1, 1.0), tau_e_frames=17, tau_e_measure=(12, 16),
+                      shading_frame=6,
                       session_frames=3, session_quality_every=2, session_quality_start=None,
                       sweep_jittered=False)
 
@@ -905,6 +909,70 @@ def fig12(cfg: Config, out: Path, progress: Progress) -> list[Path]:
 # }}}
 
 
+# {{{ fig13: changing shading, amortized (paper), at native resolution (§6, Fig. 13) and relit
+
+
+SHADING_MODES = (("paper", "(a) paper: colour buffers + residual (§6)"),
+                 ("native", "(b) native: lighting at native resolution (§6, Fig. 13)"),
+                 ("relight", "(c) relit static layer (ours)"))
+
+
+def fig13_steps(cfg: Config) -> float:
+    s = _session("teapot", cfg)
+    w, h = s.size
+    t_show = min(cfg.shading_frame, s.start + s.frames - 1)
+    return gt_cost(w, h, cfg.gt_samples) + len(SHADING_MODES) * frame_cost("amortized", w, h, t_show + 1)
+
+
+def fig13(cfg: Config, out: Path, progress: Progress) -> list[Path]:
+    """Teapot under its orbiting light: the paper's residual lags, lighting at native resolution
+    aliases the bumps (the paper's Fig. 13 makes the same point with its gobo light), the relit
+    static layer does neither. One frame, whole image and a close-up of the body, ×4 error below."""
+    s = _session("teapot", cfg)
+    w, h = s.size
+    t_show = min(cfg.shading_frame, s.start + s.frames - 1)
+    r = Renderer(s.scene, w, h)
+    ref = GroundTruth(r, samples=s.gt_samples, seed=s.seed).render(t_show)
+    progress.step("fig13 ground truth", gt_cost(w, h, s.gt_samples))
+    base = dict(s.params.get("amortized", {}))
+    colors, quality = {}, {}
+    for mode, _ in SHADING_MODES:
+        m = make_method("amortized", r, dict(base, shading=mode), seed=s.seed)
+        for t in range(t_show + 1):
+            o = m.render(t)
+        colors[mode] = o.color
+        quality[mode] = {"psnr": metrics.psnr(ref, o.color), "state_bytes_per_pixel": m.state_bytes() / (w * h)}
+        progress.step(f"fig13 {mode}", frame_cost("amortized", w, h, t_show + 1))
+    box = _box_around(int(0.45 * h), int(0.5 * w), w, h, max(16, w // 3), max(12, h // 3))
+    plt = _plt()
+    fig, axes = plt.subplots(2, len(SHADING_MODES) + 1, figsize=(4 * (len(SHADING_MODES) + 1), 6.4))
+    for col, (mode, title) in enumerate(SHADING_MODES):
+        c = colors[mode]
+        axes[0, col].imshow(_show(_crop(c, box)), interpolation="nearest")
+        axes[0, col].set_title(f"{title}\n{quality[mode]['psnr']:.2f} dB, "
+                               f"{quality[mode]['state_bytes_per_pixel']:.0f} B/px", fontsize=8)
+        axes[1, col].imshow(_show(np.abs(_crop(c, box) - _crop(ref, box)) * 4), interpolation="nearest")
+        axes[1, col].set_title("|error| ×4", fontsize=8)
+    axes[0, -1].imshow(_show(_crop(ref, box)), interpolation="nearest")
+    axes[0, -1].set_title(f"ground truth ({s.gt_samples} spp)", fontsize=8)
+    axes[1, -1].imshow(_show(ref), interpolation="nearest")
+    axes[1, -1].add_patch(plt.Rectangle((box[2], box[0]), box[3] - box[2], box[1] - box[0], fill=False,
+                                        edgecolor="r", lw=1))
+    axes[1, -1].set_title("whole frame, close-up in red", fontsize=8)
+    for ax in axes.ravel():
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(f"Fig. 13 analogue: changing shading on the teapot, frame {t_show} ({w}×{h})", fontsize=9)
+    fig.tight_layout()
+    data = {"figure": "fig13", "what": "amortized supersampling's three ways with changing shading at one frame of "
+            "the teapot (orbiting light): PSNR of the whole frame and state per pixel", "session": "teapot",
+            "size": [w, h], "frame": t_show, "gt_samples": s.gt_samples, "quality": quality, "crop": box}
+    return _write(out, "fig13", fig, data)
+
+
+# }}}
+
+
 # {{{ all figures
 
 FIGURES: dict[str, tuple[Callable, Callable]] = {
@@ -916,6 +984,7 @@ FIGURES: dict[str, tuple[Callable, Callable]] = {
     "fig10": (fig10, fig10_steps),
     "fig11": (fig11, fig11_steps),
     "fig12": (fig12, fig12_steps),
+    "fig13": (fig13, fig13_steps),
 }
 
 
