@@ -7,6 +7,10 @@ A device that is missing, that cannot be opened, on which a kernel does not buil
 run time raises `GpuError`, whose message is one line naming the device. `WORKBENCH_CL_OPTIONS`
 adds build options to every program (e.g. -cl-unsafe-math-optimizations: the same device then
 rounds as another compiler would; `device_name` carries them, so recordings tell them apart).
+Every program is built with -cl-fp32-correctly-rounded-divide-sqrt where the device reports it
+(CL_DEVICE_SINGLE_FP_CONFIG has CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT; PoCL does): the bit-exact
+kernel tests assume IEEE division and square root, which OpenCL C otherwise leaves at 2.5 and
+3 ulp. `GpuContext.build_options` lists what every program gets beyond -I and the defines.
 Programs are built from shaders/ with `-I shaders/` so kernels include shared helpers, and are
 cached per (file, defines) for the life of the process (PoCL keeps its own binary cache on disk).
 Every launch goes through `GpuContext.run`, which records an OpenCL profiling event under a pass
@@ -58,6 +62,19 @@ class DeviceInfo:
     global_mem_bytes: int
     version: str  # the device's OpenCL version string
     device: cl.Device = field(compare=False, repr=False)
+
+
+CORRECT_DIVIDE_SQRT = "-cl-fp32-correctly-rounded-divide-sqrt"
+
+
+def exactness_options(d: cl.Device) -> list[str]:
+    """The build options that give a device's float32 division and sqrt IEEE rounding, as the
+    exact kernel tests assume: [CORRECT_DIVIDE_SQRT] where the device supports it, else []."""
+    try:
+        config = int(d.single_fp_config)
+    except cl.Error:  # a device that does not answer the query: build as before
+        return []
+    return [CORRECT_DIVIDE_SQRT] if config & int(cl.device_fp_config.CORRECTLY_ROUNDED_DIVIDE_SQRT) else []
 
 
 def _device_type(d: cl.Device) -> str:
@@ -163,6 +180,9 @@ class GpuContext:
         self.options = (options if options is not None else os.environ.get(OPTIONS_ENV, "")).split()
         self.info = _pick(spec)
         self.device = self.info.device
+        # What every program is built with beyond -I and the defines: the device's exactness
+        # options, then the user's (which come last, so they can change what comes before).
+        self.build_options = exactness_options(self.device) + self.options
         try:
             self.ctx = cl.Context([self.device])
             self.queue = cl.CommandQueue(
@@ -194,7 +214,7 @@ class GpuContext:
             source = src_path.read_text()
             opts = [f"-I{SHADER_DIR}"]
             opts += [f"-D{k}={v}" for k, v in key[1]]
-            opts += self.options
+            opts += self.build_options
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # pyopencl echoes non-empty build logs

@@ -464,7 +464,7 @@ def test_bilinear_form_is_the_tent_sum_kernel(gpu):
     o_k = 1 and w_k = 0 included; a zero-weight tent fails, every other one passes (depths all 1)."""
     defines = dict(KERNEL_DEFINES)
     defines["FRAME_STRIDE"] = defines["FR_OBJ"] + defines["FR_OBJ_STRIDE"]
-    opts = [f"-I{SHADER_DIR}"] + [f"-D{k}={v}" for k, v in defines.items()]
+    opts = [f"-I{SHADER_DIR}"] + [f"-D{k}={v}" for k, v in defines.items()] + gpu.build_options
     prg = cl.Program(gpu.ctx, PROBE).build(options=opts)
     u, r, texel = _random_taps(20000, seed=2)
     n = len(u)

@@ -181,3 +181,43 @@ def test_device_flag_reaches_child_processes(gpu, monkeypatch):
     g = context.use_device(gpu.info.name)
     assert g is gpu, "the same device: the process-wide context is kept (programs stay built)"
     assert os.environ["WORKBENCH_CL_DEVICE"] == gpu.info.spec
+
+
+DIVIDE_SQRT = """
+__kernel void divide_sqrt(__global const float* a, __global const float* b, __global float* q, __global float* r) {
+    int i = get_global_id(0);
+    q[i] = a[i] / b[i];
+    r[i] = sqrt(a[i]);
+}
+"""
+
+
+def test_programs_get_correctly_rounded_divide_and_sqrt(gpu):
+    """Every program is built with -cl-fp32-correctly-rounded-divide-sqrt where the device reports
+    CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT (the bit-exact kernel tests assume IEEE division), and
+    $WORKBENCH_CL_OPTIONS still follows it. With those options, float32 division and sqrt on the
+    device are NumPy's (IEEE) bit for bit on values spread over the whole float range."""
+    import pyopencl as cl
+
+    supported = bool(gpu.device.single_fp_config & cl.device_fp_config.CORRECTLY_ROUNDED_DIVIDE_SQRT)
+    assert (context.CORRECT_DIVIDE_SQRT in gpu.build_options) == supported
+    assert context.exactness_options(gpu.device) == ([context.CORRECT_DIVIDE_SQRT] if supported else [])
+    built = gpu.program("accumulate.cl").get_build_info(gpu.device, cl.program_build_info.OPTIONS).split()
+    assert (context.CORRECT_DIVIDE_SQRT in built) == supported
+    extra = context.GpuContext(gpu.info.spec, options="-cl-mad-enable")
+    assert extra.build_options == context.exactness_options(gpu.device) + ["-cl-mad-enable"]
+    built = extra.program("accumulate.cl").get_build_info(extra.device, cl.program_build_info.OPTIONS).split()
+    assert "-cl-mad-enable" in built and (context.CORRECT_DIVIDE_SQRT in built) == supported
+    if not supported:
+        pytest.skip(f"{gpu.info.spec} does not offer correctly rounded divide and sqrt")
+    rng = np.random.default_rng(18)
+    n = 1 << 16
+    a = (rng.uniform(0.5, 1.0, n) * 2.0 ** rng.integers(-126, 127, n)).astype(np.float32)
+    b = (rng.uniform(0.5, 1.0, n) * 2.0 ** rng.integers(-60, 60, n)).astype(np.float32)
+    k = cl.Kernel(cl.Program(gpu.ctx, DIVIDE_SQRT).build(options=gpu.build_options), "divide_sqrt")
+    d_a, d_b, d_q, d_r = gpu.to_device(a), gpu.to_device(b), gpu.empty((n,), np.float32), gpu.empty((n,), np.float32)
+    k(gpu.queue, (n,), None, d_a.data, d_b.data, d_q.data, d_r.data)
+    with np.errstate(over="ignore", under="ignore"):
+        want_q, want_r = a / b, np.sqrt(a)
+    assert np.array_equal(d_q.get().view(np.uint32), want_q.view(np.uint32))
+    assert np.array_equal(d_r.get().view(np.uint32), want_r.view(np.uint32))

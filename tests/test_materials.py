@@ -29,6 +29,8 @@ import pytest
 
 from reference import materials as ref
 
+from gpu.context import exactness_options
+
 SHADERS = pathlib.Path(__file__).resolve().parents[1] / "shaders"
 
 # The parameter tables of shaders/materials.cl.
@@ -143,7 +145,8 @@ class Harness:
     def __init__(self, ctx: cl.Context):
         self.ctx = ctx
         self.queue = cl.CommandQueue(ctx)
-        prg = cl.Program(ctx, HARNESS).build(options=["-I", str(SHADERS)])
+        # Built as gpu/context.py builds every program: IEEE division and sqrt where the device has them.
+        prg = cl.Program(ctx, HARNESS).build(options=["-I", str(SHADERS), *exactness_options(ctx.devices[0])])
         self.k = {name: cl.Kernel(prg, name) for name in ("eval_one", "eval_x8", "noise_one", "noise_x8", "light_only")}
         self.scene = self.buf(np.array([*EYE, *LIGHT, *LIGHT_COLOR, AMBIENT], np.float32))
 
