@@ -230,7 +230,16 @@ NZ_INLINE void material_voronoi(float3 p, float3 n, __global const float* prm, M
     mt_to_material(&o, m);
 }
 
-// Static layer of material `kind` (MATERIAL_*); an unknown kind gives flat magenta.
+// User shaders (workbench/user_shaders.py): with USER_MATERIALS_H defined (a generated header,
+// <path>), the scene's user files as user_material_<k>, kind MATERIAL_USER_BASE + k, and
+//   int mt_user_static(int kind, float3 p, float3 n, __global const float* prm, Material* m)
+// (1 when kind is a user shader's).  Without it nothing here changes.
+#ifdef USER_MATERIALS_H
+#include USER_MATERIALS_H
+#endif
+
+// Static layer of material `kind` (MATERIAL_*, or a user shader's); an unknown kind gives flat
+// magenta.
 NZ_INLINE void material_static(int kind, float3 p, float3 n, __global const float* prm,
                                Material* m)
 {
@@ -240,6 +249,9 @@ NZ_INLINE void material_static(int kind, float3 p, float3 n, __global const floa
     case MATERIAL_WOOD: material_wood(p, n, prm, m); break;
     case MATERIAL_VORONOI: material_voronoi(p, n, prm, m); break;
     default:
+#ifdef USER_MATERIALS_H
+        if (mt_user_static(kind, p, n, prm, m)) break;
+#endif
         m->albedo = (float3)(1.0f, 0.0f, 1.0f); m->normal = n; m->ks = 0.0f; m->shininess = 1.0f;
     }
 }
@@ -283,8 +295,39 @@ NZ_INLINE int mt_any_x8(int8 c)
     return (c.s0 | c.s1 | c.s2 | c.s3 | c.s4 | c.s5 | c.s6 | c.s7) != 0;
 }
 
+#ifdef USER_MATERIALS_H
+// The lanes of user shaders, one at a time through their one-sample functions (the other
+// lanes keep what m holds).
+NZ_INLINE void mt_user_static_x8(int8 kind, MT_X8_ARGS)
+{
+    int ki[8], oi[8];
+    float fx[8], fy[8], fz[8], gx[8], gy[8], gz[8];
+    float ar[8], ag[8], ab[8], bx[8], by[8], bz[8], ks[8], sh[8];
+    vstore8(kind, 0, ki); vstore8(off, 0, oi);
+    vstore8(px, 0, fx); vstore8(py, 0, fy); vstore8(pz, 0, fz);
+    vstore8(nx, 0, gx); vstore8(ny, 0, gy); vstore8(nz, 0, gz);
+    vstore8(m->ar, 0, ar); vstore8(m->ag, 0, ag); vstore8(m->ab, 0, ab);
+    vstore8(m->nx, 0, bx); vstore8(m->ny, 0, by); vstore8(m->nz, 0, bz);
+    vstore8(m->ks, 0, ks); vstore8(m->shininess, 0, sh);
+    for (int k = 0; k < 8; ++k) {
+        Material u;
+        if (ki[k] < MATERIAL_USER_BASE ||
+            !mt_user_static(ki[k], (float3)(fx[k], fy[k], fz[k]), (float3)(gx[k], gy[k], gz[k]),
+                            prm + oi[k], &u))
+            continue;
+        ar[k] = u.albedo.x; ag[k] = u.albedo.y; ab[k] = u.albedo.z;
+        bx[k] = u.normal.x; by[k] = u.normal.y; bz[k] = u.normal.z;
+        ks[k] = u.ks; sh[k] = u.shininess;
+    }
+    m->ar = vload8(0, ar); m->ag = vload8(0, ag); m->ab = vload8(0, ab);
+    m->nx = vload8(0, bx); m->ny = vload8(0, by); m->nz = vload8(0, bz);
+    m->ks = vload8(0, ks); m->shininess = vload8(0, sh);
+}
+#endif
+
 // Lane k gets material kind[k] (unknown kinds: flat magenta).  Each kind present among the
-// 8 lanes costs one 8-lane evaluation, so group samples of one material together.
+// 8 lanes costs one 8-lane evaluation, so group samples of one material together; a user
+// shader's lanes cost one one-sample evaluation each.
 NZ_INLINE void material_static_x8(int8 kind, MT_X8_ARGS)
 {
     m->ar = 1.0f; m->ag = 0.0f; m->ab = 1.0f;
@@ -298,6 +341,9 @@ NZ_INLINE void material_static_x8(int8 kind, MT_X8_ARGS)
     if (mt_any_x8(take)) { material_wood_x8(px, py, pz, nx, ny, nz, prm, off, &t); mt_merge_x8(m, &t, take); }
     take = kind == MATERIAL_VORONOI;
     if (mt_any_x8(take)) { material_voronoi_x8(px, py, pz, nx, ny, nz, prm, off, &t); mt_merge_x8(m, &t, take); }
+#ifdef USER_MATERIALS_H
+    if (mt_any_x8(kind >= MATERIAL_USER_BASE)) mt_user_static_x8(kind, px, py, pz, nx, ny, nz, prm, off, m);
+#endif
 }
 #undef MT_X8_ARGS
 

@@ -42,7 +42,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 # The host code a sample goes through: camera and object motion, the rays (render.py), the random
 # offsets, the scene, its meshes and materials as loaded, and the program build (gpu/context.py).
 HOST_SOURCES = tuple(PACKAGE_DIR / f for f in ("groundtruth.py", "motion.py", "rng.py", "render.py", "scene.py",
-                                               "schema.py", "materials.py")) + (
+                                               "schema.py", "materials.py", "user_shaders.py")) + (
     PACKAGE_DIR.parent / "gpu" / "context.py",)
 _INCLUDE = re.compile(rb'^\s*#\s*include\s*[<"]([^">]+)[">]', re.M)
 

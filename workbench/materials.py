@@ -21,8 +21,15 @@ class MaterialInfo:
     params: tuple[tuple[str, float], ...]  # (name, default), at most 8
     specular_param: str | None = None  # which parameter scales the specular term, if any
     shininess: float = 1.0  # the Blinn-Phong exponent materials.cl sets (relit shading reads it)
+    # User shaders (workbench/user_shaders.py): the declared (lo, hi) of each parameter, the file,
+    # and True where the shading counts as view-dependent whatever the parameters (no `ks`).
+    ranges: tuple[tuple[float, float], ...] | None = None
+    source: str | None = None
+    view_dependent: bool | None = None
 
     def specular(self, values: np.ndarray) -> float:
+        if self.view_dependent:
+            return 1.0
         if self.specular_param is None:
             return 0.0
         names = [n for n, _ in self.params]
@@ -43,9 +50,10 @@ MATERIALS: dict[str, MaterialInfo] = {
 }
 
 
-def material_params(name: str, tbl: Table | None) -> np.ndarray:
-    """The 8-float parameter block of a material, from a scene file's `params` table."""
-    info = MATERIALS[name]
+def material_params(name: str, tbl: Table | None, info: MaterialInfo | None = None) -> np.ndarray:
+    """The 8-float parameter block of a material (MATERIALS[name], or `info`: a user shader's), from
+    a scene file's `params` table."""
+    info = info if info is not None else MATERIALS[name]
     out = np.zeros(8, np.float32)
     given = tbl.data if tbl is not None else {}
     known = {n for n, _ in info.params}

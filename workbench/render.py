@@ -19,9 +19,9 @@ import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
 
-from gpu.context import GpuContext, default_context
+from gpu.context import GpuContext, GpuError, default_context
 from workbench.errors import WorkbenchError
-from workbench.materials import MATERIALS
+from workbench import user_shaders
 from workbench.scene import FRAME_LAYOUT, Scene
 
 MAX_SIZE = 8192
@@ -60,7 +60,9 @@ class Renderer:
         check_size(width, height)
         self.scene, self.width, self.height = scene, width, height
         self.gpu = gpu or default_context()
-        self.defines = dict(KERNEL_DEFINES)
+        # The scene's user shaders, if any, reach every kernel that includes materials.cl (the
+        # methods copy these defines): USER_MATERIALS_H names their generated header.
+        self.defines = dict(KERNEL_DEFINES, **user_shaders.define(scene.user_shaders))
         g = self.gpu
         verts, norms, tris, offsets = [], [], [], []
         vbase = tbase = 0
@@ -76,11 +78,21 @@ class Renderer:
         self.d_normals = g.to_device(np.concatenate(norms).astype(np.float32))
         self.d_triangles = g.to_device(np.concatenate(tris).astype(np.int32))
         self.d_tri_offset = g.to_device(np.asarray(offsets, np.int32))
-        self.d_material = g.to_device(np.asarray([MATERIALS[o.material].id for o in scene.objects], np.int32))
+        self.d_material = g.to_device(np.asarray([o.info.id for o in scene.objects], np.int32))
         self.d_params = g.to_device(np.concatenate([o.params for o in scene.objects]).astype(np.float32))
-        self.d_shininess = g.to_device(np.asarray([MATERIALS[o.material].shininess for o in scene.objects], np.float32))
+        self.d_shininess = g.to_device(np.asarray([o.info.shininess for o in scene.objects], np.float32))
         self.k_surface = g.kernel("surface.cl", "surface", self.defines)
-        self.k_shade = g.kernel("shade.cl", "shade", self.defines)
+        try:
+            if scene.user_shaders:
+                with user_shaders.compiler_output():
+                    self.k_shade = g.kernel("shade.cl", "shade", self.defines)
+            else:
+                self.k_shade = g.kernel("shade.cl", "shade", self.defines)
+        except GpuError as exc:  # a user shader that does not build: one line naming its file and line
+            bad = user_shaders.build_failure(exc.log, scene.user_shaders, g.info.spec)
+            if bad is None:
+                raise
+            raise bad from None
         self.k_rays = g.kernel("rays.cl", "rays", self.defines)
         self._no_items = g.zeros((1,), np.int32)  # r_items of a frame-mode "rays" launch (never read)
         self._ray_store: np.ndarray | None = None

@@ -56,7 +56,9 @@ from typing import Any
 import numpy as np
 
 from workbench.errors import WorkbenchError
-from workbench.materials import MATERIALS, material_params
+from workbench import user_shaders
+from workbench.materials import MATERIALS, MaterialInfo, material_params
+from workbench.user_shaders import UserShader
 from workbench.motion import Motion, euler_matrix
 from workbench.schema import Table, read_table
 
@@ -638,19 +640,23 @@ MAX_PARAM = 1e6  # any material parameter (a bump of 1e20 overflows the shaders'
 PARAM_LO = {("voronoi", "groove"): 1e-6}
 
 
-def _check_object_range(ot: Table, mat: str, params: np.ndarray, mesh: Mesh, scale: float) -> None:
-    """Refuse what float32 shading cannot represent (NaN in the kernels otherwise)."""
-    names = [n for n, _ in MATERIALS[mat].params]
+def _check_object_range(ot: Table, mat: str, params: np.ndarray, mesh: Mesh, scale: float,
+                        info: MaterialInfo | None = None) -> None:
+    """Refuse what float32 shading cannot represent (NaN in the kernels otherwise), and a user
+    shader's parameters outside the ranges its file declares."""
+    info = info if info is not None else MATERIALS[mat]
+    names = [n for n, _ in info.params]
     for i, name in enumerate(names):
-        lo = PARAM_LO.get((mat, name), -MAX_PARAM)
-        if not lo <= float(params[i]) <= MAX_PARAM:
-            raise WorkbenchError(f"must lie in [{lo:g}, {MAX_PARAM:g}], got {float(params[i]):g}",
+        lo, hi = info.ranges[i] if info.ranges else (PARAM_LO.get((mat, name), -MAX_PARAM), MAX_PARAM)
+        if not lo <= float(params[i]) <= hi:
+            declared = f" (declared in {info.source})" if info.source else ""
+            raise WorkbenchError(f"must lie in [{lo:g}, {hi:g}]{declared}, got {float(params[i]):g}",
                                  file=ot.file, field=ot.path(f"params.{name}"))
     extent = float(np.abs(mesh.vertices).max())
     if extent * scale > MAX_COORD:
         raise WorkbenchError(f"object reaches {extent * scale:.3g} world units from its origin (at most {MAX_COORD:g})",
                              file=ot.file, field=ot.path("scale" if ot.has("scale") else "mesh"))
-    if "scale" in names and abs(float(params[names.index("scale")])) * extent > MAX_PATTERN:
+    if info.source is None and "scale" in names and abs(float(params[names.index("scale")])) * extent > MAX_PATTERN:
         raise WorkbenchError(f"pattern too fine for an object this large: scale × extent = "
                              f"{abs(float(params[names.index('scale')])) * extent:.3g} (at most {MAX_PATTERN:g})",
                              file=ot.file, field=ot.path("params.scale"))
@@ -667,6 +673,12 @@ class SceneObject:
     params: np.ndarray  # (8,) float32, material parameters in the order of MATERIALS
     rest: np.ndarray  # 4×4 object->world at rest
     motion: Motion
+    user: MaterialInfo | None = None  # a user shader's (material is then its file, "stripes.cl")
+
+    @property
+    def info(self) -> MaterialInfo:
+        """The material's id, parameters and shininess (built-in or user shader)."""
+        return self.user if self.user is not None else MATERIALS[self.material]
 
 
 @dataclass
@@ -701,6 +713,8 @@ class Scene:
     # (amortized: 13 views, ~4 ms at 512×384): pure functions of t, kept read-only.
     _memo: dict[tuple, Any] = field(default_factory=dict, repr=False, compare=False)
     events: list[tuple[int, str]] = field(default_factory=list)  # [scene] events: (frame, kind)
+    # The user shader files the objects name (workbench/user_shaders.py), id USER_BASE + index.
+    user_shaders: list[UserShader] = field(default_factory=list)
 
     # {{{ loading
 
@@ -718,23 +732,33 @@ class Scene:
         cam_t = root.table("camera")
         camera = Scene.parse_camera(cam_t)
         objects = []
+        shaders: dict[Path, int] = {}  # user shader file -> index in user_list
+        user_list: list[UserShader] = []
         for ot in root.list_of_tables("objects", min_len=1):
             ot.reject_unknown(
                 {"name", "mesh", "size", "radius", "tube_radius", "height", "resolution", "profile", "segments",
                  "material", "params", "translate", "rotate_deg", "scale", "motion"}
             )
             mat = ot.str("material")
-            if mat not in MATERIALS:
+            user = None
+            if user_shaders.is_user_shader(mat):
+                shader = user_shaders.load(mat, base, file, ot.path("material"))
+                k = shaders.setdefault(shader.path, len(user_list))
+                if k == len(user_list):
+                    user_list.append(shader)
+                user = user_list[k].info(k)
+            elif mat not in MATERIALS:
                 raise WorkbenchError(
-                    f"unknown shader '{mat}' (one of {', '.join(sorted(MATERIALS))})", file=file, field=ot.path("material")
+                    f"unknown shader '{mat}' (one of {', '.join(sorted(MATERIALS))}, or a user shader file "
+                    f"'NAME.cl')", file=file, field=ot.path("material")
                 )
-            params = material_params(mat, ot.table("params", default={}))
+            params = material_params(mat, ot.table("params", default={}), user)
             rest = np.eye(4)
             s = ot.num("scale", default=1.0, lo=1e-9)
             rest[:3, :3] = euler_matrix(ot.vec("rotate_deg", 3, default=[0, 0, 0])) * s
             rest[:3, 3] = ot.vec("translate", 3, default=[0, 0, 0])
             mesh = load_mesh(ot.str("mesh"), ot, base)
-            _check_object_range(ot, mat, params, mesh, s)
+            _check_object_range(ot, mat, params, mesh, s, user)
             objects.append(
                 SceneObject(
                     name=ot.str("name", default=f"object{len(objects)}"),
@@ -743,6 +767,7 @@ class Scene:
                     params=params,
                     rest=rest,
                     motion=Motion.parse(ot.table("motion", default=None), "object"),
+                    user=user,
                 )
             )
         lights = []
@@ -771,6 +796,7 @@ class Scene:
             ambient=head.num("ambient", default=0.15, lo=0.0, hi=1.0),
             source=file,
             raw=data,
+            user_shaders=user_list,
         )
         if head.has("dynamic_shading"):
             scene._dynamic_override = head.bool("dynamic_shading")
@@ -801,6 +827,7 @@ class Scene:
         if hasattr(self, "_dynamic_override"):
             out._dynamic_override = self._dynamic_override
         out.events = list(self.events)
+        out.user_shaders = list(self.user_shaders)
         return out
 
     # }}}
@@ -916,7 +943,7 @@ class Scene:
             return True
         if any(not o.motion.is_static for o in self.objects):
             return True  # a moving object turns under a fixed light
-        view_dependent = any(MATERIALS[o.material].specular(o.params) > 0 for o in self.objects)
+        view_dependent = any(o.info.specular(o.params) > 0 for o in self.objects)
         return view_dependent and not self.camera.motion.is_static
 
     def digest(self) -> str:
@@ -924,6 +951,8 @@ class Scene:
         blob = json.dumps(self.raw, sort_keys=True, default=str).encode()
         for obj in self.objects:
             blob += obj.mesh.vertices.tobytes() + obj.mesh.triangles.tobytes()
+        for shader in self.user_shaders:  # what a user shader computes is its source (none: as before)
+            blob += b"user shader\0" + shader.spec.encode() + b"\0" + shader.source.encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
     # }}}
