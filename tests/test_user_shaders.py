@@ -240,3 +240,23 @@ def test_dict_scene_resolves_against_the_working_folder(copy, monkeypatch):
     monkeypatch.chdir(copy)
     with pytest.raises(WorkbenchError, match="'stripes.cl' not found"):
         Scene.from_dict(data)
+
+
+def test_debug_names_the_user_shader_that_makes_nan(copy, capfd, monkeypatch):
+    """--debug (the kernel guard) stops at the shade pass and names the object and its user shader."""
+    from gpu import guard
+
+    monkeypatch.setattr(guard, "ACTIVE", guard.ACTIVE)  # --debug turns it on for the process: restored after
+    cl = copy / "scenes" / "stripes.cl"
+    src = cl.read_text()
+    assert "    m->ks = PRM_ks" in src
+    cl.write_text(src.replace("    m->ks = PRM_ks", "    m->albedo.y = (p.x - p.x) / (p.x - p.x);\n    m->ks = PRM_ks"))
+    out = copy / "out"
+    assert main(["run", str(copy / "scenes" / "stripes.toml"), "--debug", *TINY, "--out", str(out)]) == 3
+    text = capfd.readouterr().err
+    assert "Traceback" not in text
+    err = [ln for ln in text.splitlines() if ln.startswith("workbench:")]  # PoCL's "N warnings generated." aside
+    assert len(err) == 1, text
+    assert "pass 'shade'" in err[0] and "NaN" in err[0]
+    assert "object 'painted_wall', material 'stripes.cl' (user shader " in err[0] and "stripes.cl)" in err[0]
+    assert not out.exists()

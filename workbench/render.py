@@ -19,6 +19,7 @@ import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
 
+from gpu import guard
 from gpu.context import GpuContext, GpuError, default_context
 from workbench.errors import WorkbenchError
 from workbench import user_shaders
@@ -235,15 +236,33 @@ class Renderer:
         g = self.gpu
         if out is None:
             out = g.empty((surf.n, 4), np.float32)
-        if static is None:
-            g.run_1d("shade", self.k_shade, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
-                     self.d_params, out, per_item=8)
-        else:
-            k = g.kernel("shade.cl", "shade", dict(self.defines, STATIC_OUT=1))
-            g.run_1d("shade", k, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
-                     self.d_params, out, static, per_item=8)
+        try:
+            if static is None:
+                g.run_1d("shade", self.k_shade, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
+                         self.d_params, out, per_item=8)
+            else:
+                k = g.kernel("shade.cl", "shade", dict(self.defines, STATIC_OUT=1))
+                g.run_1d("shade", k, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
+                         self.d_params, out, static, per_item=8)
+        except guard.NonFiniteOutput as exc:  # --debug: name the object and material that made it
+            raise guard.NonFiniteOutput(f"{exc}; {self._material_at(surf, out, static)}") from None
         self.shader_evals += surf.n
         return out
+
+    def _material_at(self, surf: Surface, out: cla.Array, static: cla.Array | None) -> str:
+        """Which object's material wrote the first non-finite sample of a shade pass (debug runs)."""
+        bad = ~np.isfinite(out.get().reshape(surf.n, 4)).all(axis=1)
+        if static is not None:
+            bad |= ~np.isfinite(static.get().reshape(surf.n, 8)).all(axis=1)
+        if not bad.any():
+            return "no sample of this pass is non-finite"
+        i = int(np.argmax(bad))
+        o = int(surf.p_obj.get()[i, 3])
+        if o < 0:
+            return f"at sample {i} (background)"
+        obj = self.scene.objects[o]
+        kind = f"user shader {obj.info.source}" if obj.info.source else "built-in material"
+        return f"first at sample {i}: object '{obj.name}', material '{obj.material}' ({kind})"
 
     def sample(self, t: int, px: np.ndarray) -> tuple[Surface, cla.Array]:
         surf = self.cast(t, px)
