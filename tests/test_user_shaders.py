@@ -260,3 +260,19 @@ def test_debug_names_the_user_shader_that_makes_nan(copy, capfd, monkeypatch):
     assert "pass 'shade'" in err[0] and "NaN" in err[0]
     assert "object 'painted_wall', material 'stripes.cl' (user shader " in err[0] and "stripes.cl)" in err[0]
     assert not out.exists()
+
+
+def test_a_dask_workers_rebuilt_session_has_the_user_shader(copy):
+    """What travels to a worker (the scene's data and file) rebuilds the user shader there, and the
+    digest check refuses a worker whose shader file differs."""
+    from workbench import api
+    from workbench.distributed import session_from_spec, session_spec
+
+    spec = session_spec(api.from_scene(copy / "scenes" / "stripes.toml", size=(32, 24), frames=1))
+    s = session_from_spec(spec)
+    assert s.scene.user_shaders[0].path == (copy / "scenes" / "stripes.cl").resolve()
+    assert s.scene.objects[0].info.id == 16
+    cl = copy / "scenes" / "stripes.cl"
+    cl.write_text(cl.read_text() + "\n// changed on the worker\n")
+    with pytest.raises(RuntimeError, match="differs"):
+        session_from_spec(spec)

@@ -16,8 +16,8 @@ Example (sessions/scenes/brick.toml):
     name = "wall"
     mesh = "plane"            # plane | box | sphere | cylinder | torus | lathe | a path (OBJ, PLY, GLB, ...)
     size = [8, 6]
-    material = "brick"
-    params = { scale = 4.0 }
+    material = "brick"        # a built-in material, or a user shader: an OpenCL C file next to the scene
+    params = { scale = 4.0 }  # ("stripes.cl", workbench/user_shaders.py), checked against its @param lines
     motion = { type = "static" }
 
     [[lights]]

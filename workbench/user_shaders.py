@@ -31,7 +31,8 @@ renamed `user_material_<k>` with `#line` directives so the compiler's messages n
 file and line; the header sits in the cache folder under a name that is the hash of its content,
 and every kernel that includes materials.cl includes it through the define USER_MATERIALS_H
 (`Renderer.defines`, which the methods copy). Material ids: USER_BASE + k, k-th distinct file of
-the scene. A scene without user shaders builds exactly the programs it built before.
+the scene. A scene without user shaders builds exactly the programs it built before. The files
+of one scene share one program: two of them must not define helper functions of the same name.
 """
 
 from __future__ import annotations
@@ -219,11 +220,15 @@ def header(shaders: list[UserShader]) -> Path:
     digest = hashlib.sha256(probe.encode()).hexdigest()[:16]
     path = root / f"user_materials-{digest}.cl"
     if not path.exists():
-        root.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=root, suffix=".cl.tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(header_source(shaders, str(path)))
-        os.replace(tmp, path)  # atomic: processes building the same scene at once agree
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=root, suffix=".cl.tmp")
+            with os.fdopen(fd, "w") as fh:
+                fh.write(header_source(shaders, str(path)))
+            os.replace(tmp, path)  # atomic: processes building the same scene at once agree
+        except OSError as exc:
+            raise WorkbenchError(f"cannot write the user shaders' generated header ({exc.strerror}); set "
+                                 "WORKBENCH_CACHE to a writable folder", file=root) from None
     return path
 
 
