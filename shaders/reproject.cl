@@ -3,15 +3,17 @@
 //
 // reads  r_p_obj, r_n_obj, r_px_now (float2 screen position at the current frame),
 //        r_frame_now, r_frame_prev (frame records)
-// writes rw_screen_prev (float4: x, y, depth_view, 1 if inside the frustum else 0), rw_jacobian (float4)
+// writes rw_screen_prev (float4: x, y, depth_view, 1 if inside the frustum else 0), rw_jacobian (float4),
+//        for n points (work-items past n return)
 
 #include "common/frame.cl"
 
 __kernel void reproject_points(__global const float4* r_p_obj, __global const float4* r_n_obj,
                                __global const float2* r_px_now, __global const float4* r_frame_now,
                                __global const float4* r_frame_prev, int width, int height,
-                               __global float4* rw_screen_prev, __global float4* rw_jacobian) {
+                               __global float4* rw_screen_prev, __global float4* rw_jacobian, int n) {
     int i = get_global_id(0);
+    if (i >= n) return;  // n points; launches may be padded (gpu/context.py run_1d)
     float4 P = r_p_obj[i];
     int o = (int)P.w;
     if (o < 0) {

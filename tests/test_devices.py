@@ -157,12 +157,12 @@ def test_failure_at_run_time(gpu):
     acc = gpu.zeros((4, 4), np.float32)
     too_big = int(gpu.device.max_work_group_size) * 2
     with pytest.raises(context.GpuError) as exc:
-        gpu.run("test", k, (too_big,), acc, np.int32(1), np.float32(1.0), acc, local_size=(too_big,))
+        gpu.run("test", k, (too_big,), acc, np.int32(1), np.float32(1.0), acc, np.int32(4), local_size=(too_big,))
     assert str(exc.value).startswith(f"OpenCL device '{gpu.info.spec}' failed: ") and "\n" not in str(exc.value)
     import pyopencl as cl
 
     try:  # the same refusal straight from pyopencl, as a method's own call would see it
-        k(gpu.queue, (too_big,), (too_big,), acc.data, np.int32(1), np.float32(1.0), acc.data)
+        k(gpu.queue, (too_big,), (too_big,), acc.data, np.int32(1), np.float32(1.0), acc.data, np.int32(4))
         gpu.queue.finish()
     except cl.Error as raw:
         line = _device_failure(raw)

@@ -33,7 +33,7 @@ def reproject_kernel(gpu, scene, t_now, t_prev, p_obj, n_obj, px_now, width=W, h
     n = len(p_obj)
     sp = gpu.empty((n, 4), np.float32)
     jac = gpu.empty((n, 4), np.float32)
-    gpu.run("reproject", k, (n,), gpu.to_device(np.asarray(p_obj, np.float32)),
+    gpu.run_1d("reproject", k, n, gpu.to_device(np.asarray(p_obj, np.float32)),
             gpu.to_device(np.asarray(n_obj, np.float32)), gpu.to_device(np.asarray(px_now, np.float32)),
             gpu.to_device(scene.frame_record(t_now, width, height)),
             gpu.to_device(scene.frame_record(t_prev, width, height)), np.int32(width), np.int32(height), sp, jac)

@@ -135,7 +135,7 @@ class GroundTruth:
             n = min(BATCH, self.samples - done)
             off = rng.gaussian(self.seed, "groundtruth", t * 4096 + batch, (h, w, n, 2), self.sigma)
             _, samples = r.sample(t, centers + off)
-            g.run("groundtruth", k, (h * w,), samples, np.int32(n), np.float32(1.0 / self.samples), acc)
+            g.run_1d("groundtruth", k, h * w, samples, np.int32(n), np.float32(1.0 / self.samples), acc)
             done += n
             batch += 1
         r.take_counts()

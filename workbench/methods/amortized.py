@@ -225,7 +225,7 @@ class AmortizedSupersampling(Method):
         extra, extra_base, extra_static = self._adaptive_samples(t)
 
         if self.dynamic:
-            g.run("residual", g.kernel("amortized/residual.cl", "residual_min"), (w * h,), self.ring, self.e_min)
+            g.run_1d("residual", g.kernel("amortized/residual.cl", "residual_min"), w * h, self.ring, self.e_min)
             g.run("residual", g.kernel("amortized/residual.cl", "residual"), (w, h), self.e_min, np.int32(w),
                   np.int32(h), self.eps_hat)
         sl, n_v = self.alpha_slice()

@@ -29,6 +29,6 @@ class Stratified(Method):
         _, samples = r.sample(t, px)
         g = r.gpu
         acc = g.zeros((h * w, 4), np.float32)
-        g.run("resolve", g.kernel("accumulate.cl", "accumulate"), (h * w,), samples, np.int32(n * n),
-              np.float32(1.0 / (n * n)), acc)
+        g.run_1d("resolve", g.kernel("accumulate.cl", "accumulate"), h * w, samples, np.int32(n * n),
+                 np.float32(1.0 / (n * n)), acc)
         return self._rgb(acc), np.full((h, w), n * n, np.float32), {}
