@@ -438,7 +438,6 @@ def chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.ticker import LogLocator, ScalarFormatter
 
     rows = [r for r in rows if r["psnr"] is not None and math.isfinite(r["psnr"])]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
@@ -458,27 +457,7 @@ def chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
                         continue  # a variant (VARIANTS), not a knob: a point, no line
                     rs = sorted(rs + [sweep[0]], key=lambda r: _knob_value(r, knob))
                     ax.plot([r[cost] for r in rs], [r["psnr"] for r in rs], "-", lw=0.6, color=_color(key), zorder=2)
-        seen = set()
-        for r, (x, y) in zip(rows, pts):
-            key = "ss" if _is_stratified(r["key"]) else r["key"]
-            ax.scatter([x], [y], s=46 if r["default"] else 16, color=_color(r["key"]), zorder=4 if r["default"] else 3,
-                       edgecolors="k" if r["default"] else "none", linewidths=0.8,
-                       label=(key if key != "ss" else "ssN") if key not in seen else None)
-            seen.add(key)
-        ax.set_xscale("log")
-        ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
-        ax.xaxis.set_major_formatter(ScalarFormatter())
-        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-        ax.margins(x=0.08, y=0.08)
-        ax.autoscale_view()
-        placed: list[tuple[float, float]] = []
-        for r, (x, y) in sorted(zip(rows, pts), key=lambda rp: not rp[0]["default"]):  # session settings first
-            if any(_near((x, y), q, ax) for q in placed):
-                continue
-            placed.append((x, y))
-            text = r["method"] if r["default"] else r["method"].split(" ", 1)[1]
-            ax.annotate(text, (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7 if r["default"] else 6,
-                        color="k" if r["default"] else "0.35")
+        _draw_settings(ax, rows, pts)
         ax.set_xlabel(label)
         ax.set_ylabel("PSNR (dB)")
         ax.grid(alpha=0.3, which="both")
@@ -490,21 +469,12 @@ def chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
     return data
 
 
-def flip_chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
-    """ꟻLIP (lower is better) against ms per frame (log), beside chart_png's PSNR: one point per
-    method and setting, coloured by method, the session's own settings ringed and named, the
-    Pareto front (no other setting both cheaper and of lower ꟻLIP) drawn."""
+def _draw_settings(ax, rows: list[dict[str, Any]], pts: list[tuple[float, float]]) -> None:
+    """One point per setting on a log-ms axis, coloured by method, the session's own settings ringed
+    and named first, the others by their knob where there is room (both charts)."""
     import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.ticker import LogLocator, ScalarFormatter
 
-    rows = [r for r in rows if r.get("flip") is not None and math.isfinite(r["flip"])]
-    fig, ax = plt.subplots(figsize=(6.2, 4.6))
-    pts = [(r["ms_per_frame"], r["flip"]) for r in rows]
-    front = pareto([(x, -y) for x, y in pts])
-    ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "k--", lw=1, zorder=1, label="Pareto front")
     seen = set()
     for r, (x, y) in zip(rows, pts):
         key = "ss" if _is_stratified(r["key"]) else r["key"]
@@ -519,13 +489,30 @@ def flip_chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
     ax.margins(x=0.08, y=0.08)
     ax.autoscale_view()
     placed: list[tuple[float, float]] = []
-    for r, (x, y) in sorted(zip(rows, pts), key=lambda rp: not rp[0]["default"]):
+    for r, (x, y) in sorted(zip(rows, pts), key=lambda rp: not rp[0]["default"]):  # session settings first
         if any(_near((x, y), q, ax) for q in placed):
             continue
         placed.append((x, y))
         text = r["method"] if r["default"] else r["method"].split(" ", 1)[1]
         ax.annotate(text, (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7 if r["default"] else 6,
                     color="k" if r["default"] else "0.35")
+
+
+def flip_chart_png(name: str, rows: list[dict[str, Any]]) -> bytes:
+    """ꟻLIP (lower is better) against ms per frame (log), beside chart_png's PSNR: one point per
+    method and setting, coloured by method, the session's own settings ringed and named, the
+    Pareto front (no other setting both cheaper and of lower ꟻLIP) drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in rows if r.get("flip") is not None and math.isfinite(r["flip"])]
+    fig, ax = plt.subplots(figsize=(6.2, 4.6))
+    pts = [(r["ms_per_frame"], r["flip"]) for r in rows]
+    front = pareto([(x, -y) for x, y in pts])
+    ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "k--", lw=1, zorder=1, label="Pareto front")
+    _draw_settings(ax, rows, pts)
     ax.set_xlabel("ms per frame (log)")
     ax.set_ylabel("FLIP (mean, LDR; lower is better)")
     ax.grid(alpha=0.3, which="both")
