@@ -67,6 +67,35 @@ def test_listed_rays_match_reference(gpu, brick_pan):
     assert r.jittered_rays(2, key, SIGMA_JITTER, items=gpu.to_device(np.zeros(0, np.int32))).shape == (0, 6)
 
 
+def test_ray_buffer_is_made_once_per_store(gpu, brick_pan):
+    """The rays' USE_HOST_PTR buffer is made with the ray store and reused frame to frame (made again
+    only when the store grows); what a call returns is that call's rays bit for bit, as a fresh
+    renderer draws them: frame mode after list mode, fewer rays after more, a grown store."""
+    w, h = 37, 23
+    r = renderer(brick_pan, (w, h), gpu)
+    key = rng.philox_key(11, "amortized")
+    items = np.random.default_rng(5).integers(0, w * h * 4, 3 * w * h).astype(np.int32)
+
+    def fresh(t, **kw):
+        return renderer(brick_pan, (w, h), gpu).jittered_rays(t, key, SIGMA_JITTER, **kw)
+
+    a = r.jittered_rays(4, key, SIGMA_JITTER, quad=1)
+    buf = r._ray_buffer
+    assert buf is not None and buf.size == w * h * 24 and buf.hostbuf is r._ray_store
+    b = r.jittered_rays(5, key, SIGMA_JITTER, quad=2)
+    few = r.jittered_rays(5, key, SIGMA_JITTER, items=gpu.to_device(items[:40]))
+    assert r._ray_buffer is buf, "the buffer is made once per store"
+    assert np.array_equal(a, fresh(4, quad=1)) and np.array_equal(b, fresh(5, quad=2))
+    assert np.array_equal(few, fresh(5, items=gpu.to_device(items[:40])))
+    assert not np.array_equal(a, b)
+    many = r.jittered_rays(6, key, SIGMA_JITTER, items=gpu.to_device(items))  # 3 rays per pixel: the store grows
+    assert r._ray_buffer is not buf and r._ray_buffer.size == len(items) * 24
+    assert np.array_equal(many, fresh(6, items=gpu.to_device(items)))
+    grown = r._ray_buffer
+    assert np.array_equal(r.jittered_rays(4, key, SIGMA_JITTER, quad=1), a) and r._ray_buffer is grown
+    gpu.take_timings()
+
+
 def test_cast_jittered_hits_where_its_rays_go(gpu, brick_pan):
     """The surfaces cast_jittered returns are the host cast's at the reference's positions."""
     w, h = 48, 32

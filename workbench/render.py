@@ -97,6 +97,7 @@ class Renderer:
         self.k_rays = g.kernel("rays.cl", "rays", self.defines)
         self._no_items = g.zeros((1,), np.int32)  # r_items of a frame-mode "rays" launch (never read)
         self._ray_store: np.ndarray | None = None
+        self._ray_buffer: cl.Buffer | None = None  # USE_HOST_PTR over the whole _ray_store, made with it
         self._frames: dict[int, cla.Array] = {}
         self._centers: np.ndarray | None = None
         self._in_flight: list[tuple[cl.Event, object]] = []  # host memory queued kernels read (cast)
@@ -186,10 +187,15 @@ class Renderer:
             return
         if self._ray_store is None or len(self._ray_store) < n:
             # One host array reused frame to frame: a fresh 9 MB array costs its page faults again.
+            # Its USE_HOST_PTR buffer is made with it, once (recreated only when the store grows): on a
+            # CPU device that buffer is the host array itself.
             self._ray_store = np.empty((max(n, self.width * self.height), 6), np.float32)
-        # A USE_HOST_PTR buffer is the host array itself on a CPU device; mapping it (no copy) is
-        # what makes the kernel's writes visible to the host by the OpenCL rules.
-        buf = cl.Buffer(g.ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=self._ray_store[:n])
+            self._ray_buffer = cl.Buffer(g.ctx, cl.mem_flags.WRITE_ONLY | cl.mem_flags.USE_HOST_PTR,
+                                         hostbuf=self._ray_store)
+        buf = self._ray_buffer
+        # The kernel writes the first n rays; mapping them (no copy on a CPU device) is what makes
+        # its writes visible to the host by the OpenCL rules, and the map is released before the
+        # next frame's kernel writes the buffer again.
         ev = g.run_1d("rays", self.k_rays, n, self.frame(t), items if items is not None else self._no_items,
                       np.int32(-1 if quad is None else quad), np.int32(self.width), np.uint32(key[0]),
                       np.uint32(key[1]), np.uint32(t & 0xFFFFFFFF), np.float32(sigma), buf, per_item=8)
