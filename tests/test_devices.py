@@ -148,6 +148,22 @@ def test_bad_build_options(tmp_path, capsys, monkeypatch):
     assert not out.exists()
 
 
+def test_summary_names_device_type_and_build_options(tmp_path, monkeypatch, gpu):
+    """summary.json says which OpenCL device type the run used and every build option its kernels got:
+    the device's exactness option, then $WORKBENCH_CL_OPTIONS (which `device` names too)."""
+    import json
+
+    monkeypatch.setenv("WORKBENCH_CL_OPTIONS", "-cl-mad-enable")
+    monkeypatch.setattr(context, "_DEFAULT", context._DEFAULT)  # restored after: the command replaces it
+    out = tmp_path / "out"
+    assert main(["run", str(BRICK_PAN), *TINY_RUN, "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["device_type"] == gpu.info.type and s["device"].endswith("(-cl-mad-enable)")
+    assert s["build_options"] == context.exactness_options(gpu.device) + ["-cl-mad-enable"]
+    if "portable" in gpu.info.platform.lower():  # PoCL: a CPU device that rounds division and sqrt correctly
+        assert s["device_type"] == "CPU" and s["build_options"][0] == context.CORRECT_DIVIDE_SQRT
+
+
 def test_failure_at_run_time(gpu):
     """A launch the device refuses (a work-group larger than it allows) is a GpuError naming the device,
     and the command turns any OpenCL error into that one line."""

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from conftest import BRICK_PAN, BRICK_TOML, REPO
 
+from gpu import context
 from workbench.cli import main
 
 ALL = ["noaa", "jittered", "ss2", "ss3", "ss4"]
@@ -43,6 +44,10 @@ def test_summary_keys(tiny_run, gpu):
     out, s = tiny_run
     assert s["size"] == [64, 48] and s["frames"] == 3
     assert s["device"] == gpu.device_name
+    # Beside it, the device's OpenCL type and what every kernel was built with (PoCL: a CPU, with
+    # correctly rounded division and sqrt).
+    assert s["device_type"] == gpu.info.type and s["build_options"] == gpu.build_options
+    assert s["build_options"] == context.exactness_options(gpu.device) + gpu.options
     assert list(s["methods"]) == ALL
     for key, m in s["methods"].items():
         assert METHOD_KEYS <= set(m), key

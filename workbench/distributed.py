@@ -371,7 +371,7 @@ def setting_run(session, renderer, setting: tuple[str, str, dict[str, Any]], ref
               ground_truth=refs)
     label = setting[0]
     return {"device": res.device, "rows": res.rows, "state_bytes": res.state_bytes, "showcase": res.showcase[label],
-            "maps": res.maps.get(label, {})}
+            "maps": res.maps.get(label, {}), "device_type": res.device_type, "build_options": res.build_options}
 
 
 def run_settings(session, settings: list[tuple[str, str, dict[str, Any]]], client, flicker_pairs: bool = True,
@@ -395,10 +395,15 @@ def run_settings(session, settings: list[tuple[str, str, dict[str, Any]]], clien
     parts = map_settings(session, list(settings), fn, client, refs, progress, "settings (dask)")
     showcase = {"groundtruth": refs[qf[-1]]}
     showcase.update({label: p["showcase"] for (label, _, _), p in zip(settings, parts)})
+    # Device type and build options as the device is: the workers' own, joined where they differ
+    # (build options: every option any worker used, in first-seen order).
+    options = list(dict.fromkeys(o for p in parts for o in p["build_options"] or []))
     return RunResult(session, "; ".join(sorted({p["device"] for p in parts})), [r for p in parts for r in p["rows"]],
                      {k: v for p in parts for k, v in p["state_bytes"].items()}, qf, showcase, qf[-1],
                      statistics.median(gt_ms.values()) if gt_ms else None,
-                     {label: p["maps"] for (label, _, _), p in zip(settings, parts)}, None, list(settings))
+                     {label: p["maps"] for (label, _, _), p in zip(settings, parts)}, None, list(settings),
+                     device_type="; ".join(sorted({p["device_type"] or "?" for p in parts})),
+                     build_options=options)
 
 
 def jittered_alpha_psnr(session, renderer, alpha: float, refs: dict[int, np.ndarray]) -> float:

@@ -65,7 +65,9 @@ class RunResult:
     jittered_sweep: dict[float, float] | None = None  # alpha -> mean PSNR, when swept
     settings: list[tuple[str, str, dict[str, Any]]] | None = None  # (label, key, params) when run by setting
     device_bytes: dict[str, int] = field(default_factory=dict)  # label -> Method.device_bytes(), max over frames
-    renderer_device_bytes: int | None = None  # the shared renderer's buffers (scene, frame records)
+    renderer_device_bytes: int | None = None  # the shared renderer's buffers (scene, frame records, rays)
+    device_type: str | None = None  # the OpenCL device type (CPU, GPU, ...); None where unknown (a replay)
+    build_options: list[str] | None = None  # what every program was built with beyond -I and the defines
 
     def summary(self) -> dict[str, Any]:
         s = self.session
@@ -74,6 +76,8 @@ class RunResult:
             "frames": s.frames,
             "start": s.start,
             "device": self.device,
+            "device_type": self.device_type,
+            "build_options": self.build_options,
             "scene": s.scene.name,
             "quality_frames": self.quality_frames,
             "quality_every": s.quality_every,
@@ -272,4 +276,4 @@ def run(session: Session, progress: bool = True, on_frame: Callable[[str, int, F
 
     return RunResult(session, r.gpu.device_name, rows, state, qf, showcase, showcase_t,
                      statistics.median(gt_times) if gt_times else None, maps, sweep, settings, device,
-                     held_device_bytes(r))
+                     held_device_bytes(r), r.gpu.info.type, list(r.gpu.build_options))
