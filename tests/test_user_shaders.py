@@ -276,3 +276,53 @@ def test_a_dask_workers_rebuilt_session_has_the_user_shader(copy):
     cl.write_text(cl.read_text() + "\n// changed on the worker\n")
     with pytest.raises(RuntimeError, match="differs"):
         session_from_spec(spec)
+
+
+def test_window_shows_the_user_shaders_params(copy, tmp_path):
+    """The real window (Xvfb) on the example stripes scene: the panel has a group for the user shader
+    with each declared parameter at the scene's value and its declared range."""
+    import os
+    import textwrap
+
+    if shutil.which("Xvfb") is None:
+        pytest.fail("Xvfb is not installed (scripts/setup.sh installs it)")
+    script = textwrap.dedent(f"""
+        import json
+        from PySide6 import QtWidgets
+        from workbench import session as sessions
+        from workbench.gui.window import WorkbenchWindow
+
+        app = QtWidgets.QApplication([])
+        s = sessions.load({str(copy / 'scenes' / 'stripes.toml')!r})
+        s.size, s.frames, s.gt_samples, s.methods = (32, 24), 2, 4, ["noaa"]
+        w = WorkbenchWindow(s)
+        w.show()
+        app.processEvents()
+        labels = {{f"{{t}}|{{n}}": lab.text() for (t, n), lab in w.panel.material_labels.items()}}
+        params = {{o.name: [float(v) for v in o.params] for o in s.scene.objects if o.user is not None}}
+        decl = {{o.name: [list(r) for r in o.user.ranges] for o in s.scene.objects if o.user is not None}}
+        names = {{o.name: [n for n, _ in o.user.params] for o in s.scene.objects if o.user is not None}}
+        print(json.dumps({{"labels": labels, "params": params, "ranges": decl, "names": names}}))
+        w.close()
+    """)
+    display = f":{300 + (os.getpid() + 17) % 600}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        import time
+
+        time.sleep(1.0)
+        env = dict(os.environ, DISPLAY=display, QT_QPA_PLATFORM="xcb")
+        p = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,
+                           timeout=300)
+    finally:
+        xvfb.terminate()
+        xvfb.wait(timeout=10)
+    assert p.returncode == 0, p.stderr[-3000:]
+    got = json.loads(p.stdout.strip().splitlines()[-1])
+    assert got["names"], "the example scene has a user shader"
+    for obj, names in got["names"].items():
+        title = f"stripes.cl ({obj})"
+        for i, name in enumerate(names):
+            lo, hi = got["ranges"][obj][i]
+            assert got["labels"][f"{title}|{name}"] == f"{got['params'][obj][i]:g}  [{lo:g}, {hi:g}]"

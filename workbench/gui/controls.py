@@ -86,14 +86,28 @@ def param_widget(spec: Param, value: Any, on_change: Callable[[Any], None]) -> Q
 
 
 class ParamPanel(QtWidgets.QWidget):
-    """One group box per method with a widget per parameter; the stratified view's n; display toggles."""
+    """One group box per method with a widget per parameter; the stratified view's n; display toggles;
+    and one per user shader with its declared parameters."""
 
     def __init__(self, keys: list[str], params: Callable[[str], dict[str, Any]],
                  on_param: Callable[[str, str, Any], None], stratified: tuple[int | None, list[int]],
-                 on_stratified: Callable[[int], None], editable: bool = True) -> None:
+                 on_stratified: Callable[[int], None], editable: bool = True,
+                 materials: list[tuple[str, list[tuple[str, float, float, float, str]]]] | None = None) -> None:
         super().__init__()
         lay = QtWidgets.QVBoxLayout(self)
         self.widgets: dict[tuple[str, str], QtWidgets.QWidget] = {}
+        # User shaders' parameters as the scene sets them, with their declared ranges (read-only:
+        # they belong to the scene file, which the run was made from).
+        self.material_labels: dict[tuple[str, str], QtWidgets.QLabel] = {}
+        for title, rows in materials or []:
+            box = QtWidgets.QGroupBox(title)
+            form = QtWidgets.QFormLayout(box)
+            for name, value, lo, hi, doc in rows:
+                label = QtWidgets.QLabel(f"{value:g}  [{lo:g}, {hi:g}]")
+                label.setToolTip(doc)
+                form.addRow(name, label)
+                self.material_labels[(title, name)] = label
+            lay.addWidget(box)
         n, choices = stratified
         self.stratified_box: QtWidgets.QComboBox | None = None
         if n is not None:

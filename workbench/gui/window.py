@@ -37,6 +37,20 @@ def qt_app() -> QtWidgets.QApplication:
     return QtWidgets.QApplication.instance() or QtWidgets.QApplication(["workbench"])
 
 
+def user_shader_rows(session: Session) -> list[tuple[str, list[tuple[str, float, float, float, str]]]]:
+    """Per object with a user shader: ("<file> (<object>)", [(name, value, lo, hi, doc)])."""
+    out = []
+    scene = getattr(session, "scene", None)
+    for o in getattr(scene, "objects", []) or []:
+        info = o.user
+        if info is None or not info.ranges:
+            continue
+        rows = [(name, float(o.params[i]), lo, hi, f"declared in {info.source}")
+                for i, ((name, _), (lo, hi)) in enumerate(zip(info.params, info.ranges))]
+        out.append((f"{o.material} ({o.name})", rows))
+    return out
+
+
 class WorkbenchWindow(QtWidgets.QMainWindow):
     def __init__(self, session: Session, source: Any = None, title: str | None = None,
                  stratified_choices: list[int] | None = None, replay: bool = False) -> None:
@@ -79,7 +93,7 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
         self.setCentralWidget(central)
         self.panel = ParamPanel(self.model.keys, self.model.params, self.set_param,
                                 (self.model.stratified_n, self.model.stratified_choices), self.set_stratified,
-                                editable=not replay)
+                                editable=not replay, materials=user_shader_rows(session))
         dock = QtWidgets.QDockWidget("Parameters", self)
         dock.setWidget(self.panel)
         dock.setFeatures(QtWidgets.QDockWidget.NoDockWidgetFeatures)
