@@ -160,3 +160,29 @@ def psnr(ref: np.ndarray, img: np.ndarray) -> float:
 
 
 # }}}
+
+
+def run_on_xvfb(script: str, cwd: Path, timeout: float = 300) -> str:
+    """Run a Python script in a child process on an Xvfb display of its own; its stdout (the
+    window tests that need a fresh process: a user method or shader loaded as a user would)."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    import time
+
+    if shutil.which("Xvfb") is None:
+        pytest.fail("Xvfb is not installed (scripts/setup.sh installs it)")
+    display = f":{300 + (os.getpid() + time.monotonic_ns() // 1000) % 600}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(1.0)
+        env = dict(os.environ, DISPLAY=display, QT_QPA_PLATFORM="xcb")
+        p = subprocess.run([sys.executable, "-c", script], cwd=cwd, env=env, capture_output=True, text=True,
+                           timeout=timeout)
+    finally:
+        xvfb.terminate()
+        xvfb.wait(timeout=10)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return p.stdout

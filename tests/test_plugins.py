@@ -17,7 +17,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from conftest import REPO
+from conftest import REPO, run_on_xvfb
 
 from workbench.cli import main
 
@@ -283,8 +283,6 @@ def test_broken_entry_point_names_it(tmp_path, monkeypatch, capsys):
 def test_window_shows_the_user_methods_params_and_maps(copy, tmp_path):
     """The real window (Xvfb) on the example session: the panel has taa_wide's gamma at its
     default, and its render process (spawned: it loads the plugin itself) fills the change view."""
-    if shutil.which("Xvfb") is None:
-        pytest.fail("Xvfb is not installed (scripts/setup.sh installs it)")
     script = textwrap.dedent(f"""
         import json, sys
         from PySide6 import QtWidgets
@@ -307,21 +305,8 @@ def test_window_shows_the_user_methods_params_and_maps(copy, tmp_path):
                            "change": img["taa_wide change"][0] is not None, "errors": w.model.errors}}))
         w.close()
     """)
-    display = f":{300 + os.getpid() % 600}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        import time
-
-        time.sleep(1.0)
-        env = dict(os.environ, DISPLAY=display, QT_QPA_PLATFORM="xcb")
-        p = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,
-                           timeout=300)
-    finally:
-        xvfb.terminate()
-        xvfb.wait(timeout=10)
-    assert p.returncode == 0, p.stderr[-3000:]
-    got = json.loads(p.stdout.strip().splitlines()[-1])
+    out = run_on_xvfb(script, tmp_path)
+    got = json.loads(out.strip().splitlines()[-1])
     assert got["errors"] == []
     assert "taa_wide change" in got["views"] and "taa_wide fail" in got["views"]
     assert got["gamma"] == 2.5 and got["change"]

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO
+from conftest import REPO, run_on_xvfb
 from test_bad_input import check_one_line
 
 from workbench.cli import main
@@ -281,11 +281,8 @@ def test_a_dask_workers_rebuilt_session_has_the_user_shader(copy):
 def test_window_shows_the_user_shaders_params(copy, tmp_path):
     """The real window (Xvfb) on the example stripes scene: the panel has a group for the user shader
     with each declared parameter at the scene's value and its declared range."""
-    import os
     import textwrap
 
-    if shutil.which("Xvfb") is None:
-        pytest.fail("Xvfb is not installed (scripts/setup.sh installs it)")
     script = textwrap.dedent(f"""
         import json
         from PySide6 import QtWidgets
@@ -305,21 +302,8 @@ def test_window_shows_the_user_shaders_params(copy, tmp_path):
         print(json.dumps({{"labels": labels, "params": params, "ranges": decl, "names": names}}))
         w.close()
     """)
-    display = f":{300 + (os.getpid() + 17) % 600}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        import time
-
-        time.sleep(1.0)
-        env = dict(os.environ, DISPLAY=display, QT_QPA_PLATFORM="xcb")
-        p = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,
-                           timeout=300)
-    finally:
-        xvfb.terminate()
-        xvfb.wait(timeout=10)
-    assert p.returncode == 0, p.stderr[-3000:]
-    got = json.loads(p.stdout.strip().splitlines()[-1])
+    out = run_on_xvfb(script, tmp_path)
+    got = json.loads(out.strip().splitlines()[-1])
     assert got["names"], "the example scene has a user shader"
     for obj, names in got["names"].items():
         title = f"stripes.cl ({obj})"
