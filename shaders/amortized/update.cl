@@ -171,8 +171,10 @@ __kernel void update(__global const float4* r_sample,
     // Step 2 (eq. 12): update b_i(t) in place, depth at the quadrant center of frame t.
     float8 one_a = 1.0f - alpha;
     U8 h0, h1;
+#ifndef RELIGHT  // (relit: plane i blends the sample's albedo instead, below)
     h0.v = float_to_half8(alpha * sr.v + one_a * btr.v) | (float_to_half8(alpha * sg.v + one_a * btg.v) << 16);
     h1.v = float_to_half8(alpha * sb.v + one_a * btb.v) | (float_to_half8(dq.v) << 16);
+#endif
     __global uint2* plane_i = (__global uint2*)(rw_buffers + (size_t)i_t * npx * 4);
 #ifdef RELIGHT
     // The static layer (eq. 12 on the sample's albedo, bumped normal and ks): plane i holds the
