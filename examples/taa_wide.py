@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.methods import Param
-from workbench.methods.taa import TemporalAA
+from workbench.engine.methods import Param
+from workbench.engine.methods.taa import TemporalAA
 
 
 class WideClipTAA(TemporalAA):

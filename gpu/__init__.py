@@ -1,5 +1,5 @@
 """The pyopencl backend: context, buffers, program build, one launcher per pass."""
 
-from gpu.context import GpuContext, GpuError, default_context
+from workbench.gpu.context import GpuContext, GpuError, default_context
 
 __all__ = ["GpuContext", "GpuError", "default_context"]

@@ -20,18 +20,19 @@ name; `PassTimer` turns those into milliseconds per pass.
 from __future__ import annotations
 
 import os
-import re
 import warnings
 from dataclasses import dataclass, field
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
 
-from gpu import guard
+from workbench.core.errors import build_error_line
+from workbench.gpu import guard
 
-SHADER_DIR = Path(__file__).resolve().parent.parent / "shaders"
+SHADER_DIR = Path(str(files("workbench.shaders")))  # package data (top-level shaders/ in the tree)
 LOCAL_1D = 64  # work-group size of every 1-D pass
 
 
@@ -132,18 +133,6 @@ def _pick_device(spec: str | None) -> cl.Device:
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip()
     return text.splitlines()[0] if text else type(exc).__name__
-
-
-def build_error_line(log: str, source_name: str = "") -> str:
-    """The first line of a build log that reports an error (else its first line), with the
-    compiler's temporary file named `source_name`."""
-    every = [ln.strip() for ln in log.splitlines() if ln.strip()]
-    lines = [ln for ln in every if not ln.startswith(("Build on <", "clBuildProgram failed", "(options:",
-                                                       "(source saved"))]
-    line = next((ln for ln in lines if "error" in ln.lower()), lines[0] if lines else every[0] if every else "")
-    if source_name:
-        line = re.sub(r"\S*tempfile_\w+\.cl", source_name, line)
-    return line or "no build log"
 
 
 @dataclass

@@ -123,6 +123,7 @@ def check(queue: cl.CommandQueue, pass_name: str, kernel: cl.Kernel, args: tuple
             where = f"{source_name}:{kernel.function_name}" if source_name else kernel.function_name
             raise NonFiniteOutput(
                 f"kernel guard: pass '{pass_name}' ({where}) wrote {int(bad.sum())} non-finite values "
-                f"({n_nan} NaN, {int(bad.sum()) - n_nan} Inf) to '{a.name}' ({a.base}{a.lanes if a.lanes > 1 else ''}), "
+                f"({n_nan} NaN, {int(bad.sum()) - n_nan} Inf) to '{a.name}' "
+                f"({a.base}{a.lanes if a.lanes > 1 else ''}), "
                 f"first at item {first // a.lanes} lane {first % a.lanes}: {host[first]}"
             )

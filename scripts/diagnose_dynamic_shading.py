@@ -28,11 +28,12 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import uniform_filter
 
-from workbench import metrics, session as sessions, stability
-from workbench.alpha_table import PHI, SIGMA_JITTER, update_index
-from workbench.groundtruth import GroundTruth
-from workbench.methods import make_method
-from workbench.render import Renderer
+from workbench.analysis import metrics, stability
+from workbench.engine import session as sessions
+from workbench.engine.alpha_table import PHI, SIGMA_JITTER, update_index
+from workbench.engine.groundtruth import GroundTruth
+from workbench.engine.methods import make_method
+from workbench.engine.render import Renderer
 
 K = 4
 DEFAULT_SESSIONS = ["sessions/teapot.toml", "sessions/moving_light.toml", "sessions/stress/fast_light.toml",
@@ -187,17 +188,29 @@ def analyse(path: str, overrides: dict, reference: bool, images: Path | None, fr
         per_frame.append(row)
         for k, msk in regions.items():
             P = pooled[k]
-            P["err"].append(err[msk]); P["eps"].append(eps[msk]); P["a_g"].append(a_g[msk])
-            P["a_n"].append(a_n[msk]); P["N"].append(N[msk]); P["lag"].append(lag[msk])
-            P["canc_s"].append(bs[msk]); P["canc_u"].append(bu[msk]); P["dg1"].append(dg1[msk])
+            P["err"].append(err[msk])
+            P["eps"].append(eps[msk])
+            P["a_g"].append(a_g[msk])
+            P["a_n"].append(a_n[msk])
+            P["N"].append(N[msk])
+            P["lag"].append(lag[msk])
+            P["canc_s"].append(bs[msk])
+            P["canc_u"].append(bu[msk])
+            P["dg1"].append(dg1[msk])
     res["per_frame"] = per_frame
     res["lag_curves"] = lag_curves
     stats = {}
     q = 0.5 / 127.0
     for k, P in pooled.items():
-        E = np.concatenate(P["err"]); S = np.concatenate(P["eps"]); AG = np.concatenate(P["a_g"])
-        AN = np.concatenate(P["a_n"]); N = np.concatenate(P["N"]); LG = np.concatenate(P["lag"])
-        CS = np.concatenate(P["canc_s"]); CU = np.concatenate(P["canc_u"]); D1 = np.concatenate(P["dg1"])
+        E = np.concatenate(P["err"])
+        S = np.concatenate(P["eps"])
+        AG = np.concatenate(P["a_g"])
+        AN = np.concatenate(P["a_n"])
+        N = np.concatenate(P["N"])
+        LG = np.concatenate(P["lag"])
+        CS = np.concatenate(P["canc_s"])
+        CU = np.concatenate(P["canc_u"])
+        D1 = np.concatenate(P["dg1"])
         big = np.abs(E) > tau
         smooth_big = CU > tau
         st = {
@@ -225,14 +238,16 @@ def analyse(path: str, overrides: dict, reference: bool, images: Path | None, fr
         }
         stats[k] = st
     res["stats"] = stats
-    E = np.concatenate(pooled["all"]["err"]); S = np.concatenate(pooled["all"]["eps"])
+    E = np.concatenate(pooled["all"]["err"])
+    S = np.concatenate(pooled["all"]["eps"])
     edges = np.linspace(-0.15, 0.15, 16)
     idx = np.digitize(E, edges)
     cen, mean_eps = [], []
     for b in range(1, len(edges)):
         sel = idx == b
         if sel.sum() > 50:
-            cen.append(float(E[sel].mean())); mean_eps.append(float(S[sel].mean()))
+            cen.append(float(E[sel].mean()))
+            mean_eps.append(float(S[sel].mean()))
     res["binned"] = {"err": cen, "eps": mean_eps}
 
     # (g) aliasing noise of one sample against the true change, at the last analysed frame
@@ -391,12 +406,15 @@ def plots(folder: Path, results: list[dict]) -> None:
     for res in results:
         b = res.get("binned")
         if b:
-            ax.plot(b["err"], b["eps"], "o-", ms=3, label=f"{res['session']} (slope {res['stats']['all']['eps_over_err_slope']:.2f})")
+            slope = res["stats"]["all"]["eps_over_err_slope"]
+            ax.plot(b["err"], b["eps"], "o-", ms=3, label=f"{res['session']} (slope {slope:.2f})")
     lim = 0.15
     ax.plot([-lim, lim], [-lim, lim], "k:", lw=0.8, label="ε̂ = ε")
     ax.axhspan(-results[0]["tau_e"], results[0]["tau_e"], color="0.9", label="|ε̂| ≤ τ_ε: α_τε = 0")
-    ax.set_xlim(-lim, lim); ax.set_ylim(-lim, lim)
-    ax.set_xlabel("true residual ε = Y(g) - Y(f), binned"); ax.set_ylabel("mean estimate ε̂ in the bin")
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_xlabel("true residual ε = Y(g) - Y(f), binned")
+    ax.set_ylabel("mean estimate ε̂ in the bin")
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(folder / "estimate-vs-truth.png", dpi=80)
@@ -429,9 +447,11 @@ def plot_runs(path: Path, runs: list[tuple[str, str]]) -> None:
                         continue
                     drawn.add(key)
                     tt = sorted(int(t) for t in ps)
-                    ax.plot(tt, [ps[str(t)] if str(t) in ps else ps[t] for t in tt], "-" if key == "amortized" else "--",
-                            marker="o", ms=2, label=lbl)
-        ax.set_title(name, fontsize=9); ax.set_xlabel("frame"); ax.set_ylabel("PSNR (dB)")
+                    ax.plot(tt, [ps[str(t)] if str(t) in ps else ps[t] for t in tt],
+                            "-" if key == "amortized" else "--", marker="o", ms=2, label=lbl)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("frame")
+        ax.set_ylabel("PSNR (dB)")
         ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
@@ -477,7 +497,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  recovery: {res['recovery']}")
         for k, st in res["stats"].items():
             print(f"  [{k}] rms {st['rms_err']:.4f}  >tau {st['frac_err_gt_tau']:.3f}  slope eps^/eps "
-                  f"{st['eps_over_err_slope']:.3f}  miss {st['miss_rate']}  a_given {st['alpha_given_median_where_big']}"
+                  f"{st['eps_over_err_slope']:.3f}  miss {st['miss_rate']}  "
+                  f"a_given {st['alpha_given_median_where_big']}"
                   f"  a_needed {st['alpha_needed_median_where_big']}  N {st['N_median']}  lag {st['lag_median']}")
         sys.stdout.flush()
     res_all = {"ring": ring_slots(), "sessions": results}

@@ -1,0 +1,1 @@
+"""OpenCL C sources, package data (workbench.shaders): every program is built with -I on this folder."""

@@ -114,12 +114,11 @@
 
 // {{{ ids and constants
 
-#define MATERIAL_BRICK 0
-#define MATERIAL_MARBLE_CHECKER 1
-#define MATERIAL_WOOD 2
-#define MATERIAL_VORONOI 3
-#define MATERIAL_COUNT 4
-#define MATERIAL_PARAMS 8
+// The ids (MATERIAL_BRICK, ...), MATERIAL_COUNT, MATERIAL_PARAMS and each parameter's slot
+// (BRICK_SCALE, ...) come from workbench/core/materials.py as -D defines: one source.
+#ifndef MATERIAL_COUNT
+#error "build with the material layout of workbench/core/materials.py (material_defines)"
+#endif
 
 // Forward-difference step of the bump gradient, in feature units (a power of two).
 #define MT_EPS (1.0f / 256.0f)
@@ -230,7 +229,7 @@ NZ_INLINE void material_voronoi(float3 p, float3 n, __global const float* prm, M
     mt_to_material(&o, m);
 }
 
-// User shaders (workbench/user_shaders.py): with USER_MATERIALS_H defined (a generated header,
+// User shaders (workbench/core/user_shaders.py): with USER_MATERIALS_H defined (a generated header,
 // <path>), the scene's user files as user_material_<k>, kind MATERIAL_USER_BASE + k, and
 //   int mt_user_static(int kind, float3 p, float3 n, __global const float* prm, Material* m)
 // (1 when kind is a user shader's).  Without it nothing here changes.
@@ -436,9 +435,10 @@ NZ_CALL NZ_T NZ_LN(brick_height)(NZ_T x, NZ_T y, NZ_T z, NZ_T aspect, NZ_T inv_a
 NZ_INLINE void NZ_LN(brick_lanes)(NZ_T px, NZ_T py, NZ_T pz, NZ_T nx, NZ_T ny, NZ_T nz,
                                   MT_PRM_DECL, NZ_LN(Material_lanes)* m)
 {
-    NZ_T scale = MT_PRM(0), aspect = MT_PRM(1), mortar = MT_PRM(2), pits = MT_PRM(3);
-    NZ_T bump = MT_PRM(4), variation = MT_PRM(6), ks = MT_PRM(7);
-    NZ_TU seed = MT_SEED(5);
+    NZ_T scale = MT_PRM(BRICK_SCALE), aspect = MT_PRM(BRICK_ASPECT);
+    NZ_T mortar = MT_PRM(BRICK_MORTAR), pits = MT_PRM(BRICK_PITS);
+    NZ_T bump = MT_PRM(BRICK_BUMP), variation = MT_PRM(BRICK_VARIATION), ks = MT_PRM(BRICK_KS);
+    NZ_TU seed = MT_SEED(BRICK_SEED);
     NZ_T inv_aspect = 1.0f / aspect;
     NZ_T thr = 0.5f - 0.5f * pits;
     NZ_T pit_depth = NZ_LN(nz_min)(8.0f * pits, (NZ_T)(1.0f));   // pits = 0: none at all
@@ -492,9 +492,11 @@ NZ_CALL NZ_T NZ_LN(marble_height)(NZ_T x, NZ_T y, NZ_T z, NZ_T grout, NZ_TU seed
 NZ_INLINE void NZ_LN(marble_checker_lanes)(NZ_T px, NZ_T py, NZ_T pz, NZ_T nx, NZ_T ny,
                                            NZ_T nz, MT_PRM_DECL, NZ_LN(Material_lanes)* m)
 {
-    NZ_T scale = MT_PRM(0), veins = MT_PRM(1), turb_amt = MT_PRM(2), bump = MT_PRM(3);
-    NZ_T grout = MT_PRM(5), contrast = MT_PRM(6), ks = MT_PRM(7);
-    NZ_TU seed = MT_SEED(4);
+    NZ_T scale = MT_PRM(MARBLE_CHECKER_SCALE), veins = MT_PRM(MARBLE_CHECKER_VEINS);
+    NZ_T turb_amt = MT_PRM(MARBLE_CHECKER_TURBULENCE), bump = MT_PRM(MARBLE_CHECKER_BUMP);
+    NZ_T grout = MT_PRM(MARBLE_CHECKER_GROUT), contrast = MT_PRM(MARBLE_CHECKER_CONTRAST);
+    NZ_T ks = MT_PRM(MARBLE_CHECKER_KS);
+    NZ_TU seed = MT_SEED(MARBLE_CHECKER_SEED);
     NZ_T x = px * scale, y = py * scale, z = pz * scale;
 
     NZ_LN(MarbleFields) f, fd;
@@ -554,10 +556,11 @@ NZ_CALL NZ_T NZ_LN(wood_height)(NZ_T x, NZ_T y, NZ_T z, NZ_TI axis, NZ_T distort
 NZ_INLINE void NZ_LN(wood_lanes)(NZ_T px, NZ_T py, NZ_T pz, NZ_T nx, NZ_T ny, NZ_T nz,
                                  MT_PRM_DECL, NZ_LN(Material_lanes)* m)
 {
-    NZ_T scale = MT_PRM(0), distortion = MT_PRM(1), grain_f = MT_PRM(2), bump = MT_PRM(3);
-    NZ_T grain_amt = MT_PRM(6), ks = MT_PRM(7);
-    NZ_TU seed = MT_SEED(4);
-    NZ_TI axis = NZ_TO_I(MT_PRM(5));
+    NZ_T scale = MT_PRM(WOOD_SCALE), distortion = MT_PRM(WOOD_DISTORTION);
+    NZ_T grain_f = MT_PRM(WOOD_GRAIN), bump = MT_PRM(WOOD_BUMP);
+    NZ_T grain_amt = MT_PRM(WOOD_GRAIN_AMT), ks = MT_PRM(WOOD_KS);
+    NZ_TU seed = MT_SEED(WOOD_SEED);
+    NZ_TI axis = NZ_TO_I(MT_PRM(WOOD_AXIS));
     axis = axis < 0 ? (NZ_TI)(0) : (axis > 2 ? (NZ_TI)(2) : axis);
     NZ_T x = px * scale, y = py * scale, z = pz * scale;
 
@@ -618,9 +621,10 @@ NZ_CALL NZ_T NZ_LN(voronoi_height)(NZ_T x, NZ_T y, NZ_T z, NZ_T jitter, NZ_T gro
 NZ_INLINE void NZ_LN(voronoi_lanes)(NZ_T px, NZ_T py, NZ_T pz, NZ_T nx, NZ_T ny, NZ_T nz,
                                     MT_PRM_DECL, NZ_LN(Material_lanes)* m)
 {
-    NZ_T scale = MT_PRM(0), jitter = MT_PRM(1), groove_w = MT_PRM(2), bump = MT_PRM(3);
-    NZ_T variation = MT_PRM(5), roughness = MT_PRM(6), ks = MT_PRM(7);
-    NZ_TU seed = MT_SEED(4);
+    NZ_T scale = MT_PRM(VORONOI_SCALE), jitter = MT_PRM(VORONOI_JITTER);
+    NZ_T groove_w = MT_PRM(VORONOI_GROOVE), bump = MT_PRM(VORONOI_BUMP);
+    NZ_T variation = MT_PRM(VORONOI_VARIATION), roughness = MT_PRM(VORONOI_ROUGHNESS), ks = MT_PRM(VORONOI_KS);
+    NZ_TU seed = MT_SEED(VORONOI_SEED);
     NZ_T x = px * scale, y = py * scale, z = pz * scale;
 
     NZ_LN(VoronoiFields) f, fd;

@@ -47,7 +47,7 @@ def workbench_cache(tmp_path_factory: pytest.TempPathFactory):
 @pytest.fixture(scope="session")
 def gpu():
     """The process-wide OpenCL context (PoCL in CI)."""
-    from gpu.context import default_context
+    from workbench.gpu.context import default_context
 
     return default_context()
 
@@ -60,7 +60,7 @@ def gpu():
 
 def camera_table(camera: dict[str, Any]):
     """A `camera` table as a session would give it (for Scene.with_camera)."""
-    from workbench.schema import Table
+    from workbench.core.schema import Table
 
     return Table(copy.deepcopy(camera), "<test>", "camera")
 
@@ -73,14 +73,14 @@ PAN_CAMERA = {"eye": [0, 0, 6], "target": [0, 0, 0], "fov_y": 40,
 @pytest.fixture(scope="session")
 def brick_scene():
     """The shipped brick scene (a 16×12 wall, static camera at distance 6)."""
-    from workbench.scene import Scene
+    from workbench.core.scene import Scene
 
     return Scene.load(BRICK_TOML)
 
 
 def brick_with_camera(camera: dict[str, Any]):
     """The shipped brick scene seen along another camera path."""
-    from workbench.scene import Scene
+    from workbench.core.scene import Scene
 
     return Scene.load(BRICK_TOML).with_camera(camera_table(camera))
 
@@ -117,7 +117,7 @@ def scene_dict(objects: list[dict[str, Any]], camera: dict[str, Any] | None = No
 
 
 def make_scene(objects: list[dict[str, Any]], camera: dict[str, Any] | None = None, **kw: Any):
-    from workbench.scene import Scene
+    from workbench.core.scene import Scene
 
     return Scene.from_dict(scene_dict(objects, camera, **kw))
 
@@ -143,7 +143,7 @@ def sliding_box_scene():
 
 
 def renderer(scene, size: tuple[int, int] = SMALL, gpu_ctx=None):
-    from workbench.render import Renderer
+    from workbench.engine.render import Renderer
 
     return Renderer(scene, size[0], size[1], gpu_ctx)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from workbench import alpha_table as at
+from workbench.engine import alpha_table as at
 
 SG2 = at.SIGMA_JITTER ** 2
 

@@ -31,14 +31,14 @@ import time
 import numpy as np
 import pyopencl as cl
 import pytest
-from conftest import SESSIONS, camera_table
 from reference import amortized as ref
 
-from gpu.context import SHADER_DIR
-from workbench.alpha_table import update_index
-from workbench.methods.amortized import K, AmortizedSupersampling
-from workbench.render import KERNEL_DEFINES, Renderer
-from workbench.scene import Scene
+from conftest import SESSIONS, camera_table
+from workbench.core.scene import Scene
+from workbench.engine.alpha_table import update_index
+from workbench.engine.methods.amortized import AmortizedSupersampling, K
+from workbench.engine.render import KERNEL_DEFINES, Renderer
+from workbench.gpu.context import SHADER_DIR
 
 W, H = 40, 30
 SEED = 5
@@ -147,8 +147,9 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
                    b_tilde=m.b_tilde.get().astype(np.float64), f_tilde=m.f_tilde.get().astype(np.float64),
                    eps_hat=fo.maps["residual"].reshape(-1).astype(np.float64) if m.dynamic else None,
                    ring=m.ring.get().copy() if m.dynamic else None)
-        out.append(dict(t=t, prm=prm, inp=inp, state=state, tau=tau, ref=res, upd=upd, got=got, obj=cap["p_center"][:, 3],
-                        ref_s=time.perf_counter() - t0, dynamic=m.dynamic, cap=cap, points=m.params["points"],
+        out.append(dict(t=t, prm=prm, inp=inp, state=state, tau=tau, ref=res, upd=upd, got=got,
+                        obj=cap["p_center"][:, 3], ref_s=time.perf_counter() - t0, dynamic=m.dynamic, cap=cap,
+                        points=m.params["points"],
                         frame_now=scene.frame_record(t, W, H)))
     return out
 
@@ -169,7 +170,8 @@ def scenario(name: str):
                "motion": {"type": "pan", "velocity": [0.06, 0.025, 0]}}
         return Scene.load(SCENES / "brick.toml").with_camera(camera_table(cam)), 12, {"tau_b": 0.1}
     if name == "disocclusion-round-robin":  # a box sliding across the wall, static camera, no residual
-        return Scene.load(SCENES / "disocclusion.toml"), 10, {"order": "round_robin", "residual": "off", "shading": "paper"}
+        return (Scene.load(SCENES / "disocclusion.toml"), 10,
+                {"order": "round_robin", "residual": "off", "shading": "paper"})
     if name == "disocclusion-cast":  # the same with the pixel and quadrant centers cast, not derived
         return Scene.load(SCENES / "disocclusion.toml"), 8, {"points": "cast", "residual": "off", "shading": "paper"}
     if name == "disocclusion-pan-dynamic":  # a faster box and a panning camera; residual on, no adaptive

@@ -9,12 +9,12 @@ import copy
 
 import numpy as np
 import pytest
-from conftest import SESSIONS, camera_table
 from reference import resolve as ref
 
-from workbench.methods.amortized import AmortizedSupersampling
-from workbench.render import Renderer
-from workbench.scene import Scene
+from conftest import SESSIONS, camera_table
+from workbench.core.scene import Scene
+from workbench.engine.methods.amortized import AmortizedSupersampling
+from workbench.engine.render import Renderer
 
 W, H = 48, 36
 

@@ -20,19 +20,19 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SESSIONS, STATIC_CAMERA, brick_with_camera, cast_host, make_scene, psnr, renderer, wall
 from reference import blur
 from reference import reproject as rp
 from scipy import ndimage
 
-from workbench import alpha_table as at
-from workbench import rng
-from workbench.blur import screen_motion
-from workbench.groundtruth import GroundTruth
-from workbench.methods.amortized import K, AmortizedSupersampling
-from workbench.methods.jittered import JitteredReprojection
-from workbench.scene import Scene
-from workbench.schema import read_table
+from conftest import SESSIONS, STATIC_CAMERA, brick_with_camera, cast_host, make_scene, psnr, renderer, wall
+from workbench.analysis.blur import screen_motion
+from workbench.core.scene import Scene
+from workbench.core.schema import read_table
+from workbench.engine import alpha_table as at
+from workbench.engine import rng
+from workbench.engine.groundtruth import GroundTruth
+from workbench.engine.methods.amortized import AmortizedSupersampling, K
+from workbench.engine.methods.jittered import JitteredReprojection
 
 POPCOUNT = np.array([bin(i).count("1") for i in range(256)])
 
@@ -260,7 +260,8 @@ DRIFT_CHART = wall(params={"scale": 2.0, "ks": 0.0})  # bricks 8 px long, 4 px h
 
 
 def test_irregular_sequence_drifts_less(gpu):
-    """Constant pan, same τ_b-driven α: the image shift against ground truth is far smaller with the irregular sequence."""
+    """Constant pan, same τ_b-driven α: the image shift against ground truth is far smaller with the
+    irregular sequence."""
     w, h = DRIFT_SIZE
     scene = pan_scene(DRIFT_CHART, DRIFT_V, w, h)
     d = screen_motion(scene, w, h)
@@ -347,8 +348,8 @@ def _at_centers(fine: np.ndarray, w: int, h: int) -> np.ndarray:
 
 
 def test_eval_map_counts_disocclusion_failures(gpu):
-    """Disocclusion: eval − 1 = popcount(fail); buffers fail exactly where the surface was hidden at τ_k (margin: 1 px plus
-    the jittered sample's reach, at t and at τ_k); eval = 1 elsewhere."""
+    """Disocclusion: eval − 1 = popcount(fail); buffers fail exactly where the surface was hidden at
+    τ_k (margin: 1 px plus the jittered sample's reach, at t and at τ_k); eval = 1 elsewhere."""
     scene = Scene.load(SESSIONS / "scenes" / "disocclusion.toml")
     r = renderer(scene, DIS_SIZE, gpu)
     w, h = DIS_SIZE
@@ -411,7 +412,8 @@ def test_eval_map_counts_disocclusion_failures(gpu):
             lo1, hi1 = (a[fy, fx] for a in window(tau[k], 1.0 + 1.0 / DIS_SS + G_REACH))
             lo5, hi5 = (a[fy, fx] for a in window(tau[k], 0.5 + G_REACH))
             away_from_border = (s[:, 0] >= 1) & (s[:, 1] >= 1) & (s[:, 0] <= w - 1) & (s[:, 1] <= h - 1)
-            must_pass = inside & away_from_border & (np.maximum(np.abs(lo1 - z), np.abs(hi1 - z)) <= 0.5 * DEPTH_TOL * z)
+            spread = np.maximum(np.abs(lo1 - z), np.abs(hi1 - z))
+            must_pass = inside & away_from_border & (spread <= 0.5 * DEPTH_TOL * z)
             must_fail = ~inside | (hi5 < z * (1 - 2 * DEPTH_TOL)) | (lo5 > z * (1 + 2 * DEPTH_TOL))
             must_pass &= ~band_t
             must_fail &= ~band_t
@@ -487,7 +489,8 @@ def light_runs(gpu):
 
 
 def test_residual_raises_alpha_after_light_starts(light_runs):
-    """A light that starts moving raises mean α on the ball within 3 frames of the first change with τ_ε, never without."""
+    """A light that starts moving raises mean α on the ball within 3 frames of the first change with
+    τ_ε, never without."""
     ball = light_runs["ball"]
     with_e, without = light_runs["runs"][TAU_E]["alpha"], light_runs["runs"][TAU_E_HUGE]["alpha"]
     mean_e = with_e[:, ball].mean(axis=1)

@@ -9,10 +9,10 @@ import re
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN, REPO
 
+from conftest import BRICK_PAN, REPO
 from workbench import api
-from workbench.errors import WorkbenchError
+from workbench.core.errors import WorkbenchError
 
 SMALL = {"size": (32, 24), "frames": 4, "gt_samples": 8}
 
@@ -86,8 +86,7 @@ def test_run_refuses_a_renderer_of_another_size(workbench_renderer):
 
 
 def test_plugin_is_loaded_and_run(workbench_run):
-    from workbench import plugins
-
+    from workbench.engine import plugins
     try:
         assert api.load_plugin(REPO / "examples" / "taa_wide.py") == ["taa_wide"]
         assert "taa_wide" in api.methods()

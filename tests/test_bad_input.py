@@ -9,10 +9,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import REPO
 
+from conftest import REPO
 from workbench.cli import main
-from workbench.methods import METHODS
+from workbench.engine.methods import METHODS
 
 SCENE = """\
 [scene]
@@ -334,7 +334,8 @@ WORKBENCH = Path(sys.executable).parent / "workbench"
 
 
 @pytest.mark.skipif(not WORKBENCH.exists(), reason="the workbench command is not installed beside this Python")
-@pytest.mark.parametrize("case", ["toml_syntax", "missing_mesh", "bad_method", "param_nan_amortized", "mesh_ply_polygon"])
+@pytest.mark.parametrize("case", ["toml_syntax", "missing_mesh", "bad_method", "param_nan_amortized",
+                                  "mesh_ply_polygon"])
 def test_bad_input_subprocess(tmp_path, case):
     """The installed `workbench` command: exit code 2, a single stderr line, no traceback, no --out folder."""
     files, target, args, must = CASES[case]

@@ -11,11 +11,11 @@ import json
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN, SESSIONS, TINY
 
-from workbench import bench
+from conftest import BRICK_PAN, SESSIONS, TINY
 from workbench.cli import main
-from workbench.session import load
+from workbench.engine.session import load
+from workbench.experiments import bench
 
 TINY_BENCH = ["--size", "32x24", "--frames", "3", "--quality-every", "2", "--gt-samples", "16", "--quiet"]
 
@@ -190,8 +190,7 @@ def test_plain_shade_rate(gpu, brick_pan):
     """The plain loop shades one frame of surface records with the real shade kernel; every work-group size
     tried gives the same colours as Renderer.shade, and the rates are positive."""
     from conftest import renderer
-
-    from workbench.kernel_rate import plain_shade_rate
+    from workbench.experiments.kernel_rate import plain_shade_rate
 
     r = renderer(brick_pan, TINY, gpu)
     res = plain_shade_rate(r, 0, launches=2, local_sizes=(8, 64))

@@ -10,9 +10,9 @@ beyond the elements: `accumulate`, `residual_min`, `residual` and `reproject_poi
 from __future__ import annotations
 
 import numpy as np
-from conftest import cast_host, make_scene, renderer, wall
 
-from workbench.scene import FRAME_LAYOUT
+from conftest import cast_host, make_scene, renderer, wall
+from workbench.core.scene import FRAME_LAYOUT
 
 N, PADDED, LOCAL = 100, 128, 64  # 100 elements, launched as 2 work-groups of 64
 

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN, REPO
 
-from gpu import context
+from conftest import BRICK_PAN, REPO
 from workbench.cli import main
+from workbench.gpu import context
 
 TINY_RUN = ["--size", "32x24", "--frames", "1", "--gt-samples", "4", "--methods", "noaa", "--quiet"]
 STRESS = REPO / "sessions" / "stress" / "empty_frame.toml"

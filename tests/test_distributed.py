@@ -12,11 +12,11 @@ import time
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN, SMALL, renderer
 
-from workbench import distributed
-from workbench.errors import WorkbenchError
-from workbench.groundtruth import GroundTruth
+from conftest import BRICK_PAN, SMALL, renderer
+from workbench.core.errors import WorkbenchError
+from workbench.engine.groundtruth import GroundTruth
+from workbench.scale import distributed
 
 GT_SAMPLES = 16
 
@@ -38,8 +38,7 @@ def cache(tmp_path, monkeypatch):
 
 
 def small_session(samples: int = GT_SAMPLES):
-    from workbench import session as sessions
-
+    from workbench.engine import session as sessions
     s = sessions.load(BRICK_PAN)
     s.size, s.gt_samples = SMALL, samples
     return s
@@ -56,7 +55,7 @@ def test_groundtruth_on_cluster_is_identical(cluster, cache, gpu):
     frames = [0, 1, 2, 3]
     ms = distributed.groundtruth_frames(s, frames, cluster, progress=False)
     assert sorted(ms) == frames and all(v > 0 for v in ms.values())
-    built = cluster.run(lambda: len(__import__("workbench.distributed", fromlist=["_"])._WORKER))
+    built = cluster.run(lambda: len(__import__("workbench.scale.distributed", fromlist=["_"])._WORKER))
     assert len(built) == 2 and all(n >= 1 for n in built.values()), built  # both processes took frames
     gt = GroundTruth(renderer(s.scene, s.size, gpu), samples=s.gt_samples, seed=s.seed)
     local = local_groundtruth(s, gpu, frames)
@@ -70,15 +69,16 @@ def test_groundtruth_on_cluster_is_identical(cluster, cache, gpu):
 
 
 def test_run_with_cluster_matches_local(cluster, cache, gpu, monkeypatch, tmp_path):
-    """run(client=...) (ground truth and the jittered α sweep as tasks) reports what the local run does."""
-    from workbench.run import run
+    """run(farm=DaskFarm(client)) (ground truth and the jittered α sweep as tasks) reports what the local run does."""
+    from workbench.engine.loop import run
+    from workbench.scale.distributed import DaskFarm
 
     def session():
         s = small_session()
         s.frames, s.quality_every, s.methods = 4, 2, ["noaa", "jittered"]
         return s
 
-    remote = run(session(), progress=False, sweep_jittered=True, client=cluster).summary()
+    remote = run(session(), progress=False, sweep_jittered=True, farm=DaskFarm(cluster)).summary()
     monkeypatch.setenv("WORKBENCH_CACHE", str(tmp_path / "other-cache"))  # the local run computes its own
     local = run(session(), progress=False, sweep_jittered=True).summary()
     assert remote["jittered_sweep"] == local["jittered_sweep"]
@@ -89,7 +89,7 @@ def test_run_with_cluster_matches_local(cluster, cache, gpu, monkeypatch, tmp_pa
 
 def test_farmed_out_settings_match_interleaved(cluster, cache):
     """distributed.run_settings (one task per bench setting) gives the quality of the interleaved local run."""
-    from workbench.run import run
+    from workbench.engine.loop import run
 
     s = small_session()
     s.frames, s.quality_every = 4, 2

@@ -9,12 +9,13 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import SESSIONS
 
-from workbench import metrics, session, stability
-from workbench.methods import make_method
-from workbench.groundtruth import GroundTruth
-from workbench.render import Renderer
+from conftest import SESSIONS
+from workbench.analysis import metrics, stability
+from workbench.engine import session
+from workbench.engine.groundtruth import GroundTruth
+from workbench.engine.methods import make_method
+from workbench.engine.render import Renderer
 
 
 def _psnr_per_frame(sess, keys_params, frames):

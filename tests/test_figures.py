@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SESSIONS
 
-from workbench import figures
+from conftest import SESSIONS
 from workbench.cli import main
+from workbench.experiments import figures
 
 FIGS = list(figures.FIGURES)
 
@@ -86,7 +86,8 @@ def test_fig7_alpha_slices(quick):
 
 
 def test_fig8_tau_b_tradeoff(quick):
-    """Fig. 8: PSNR varies with τ_b (≥ 0.5 dB across the sweep) and the blur σ grows from the smallest to the largest τ_b."""
+    """Fig. 8: PSNR varies with τ_b (≥ 0.5 dB across the sweep) and the blur σ grows from the
+    smallest to the largest τ_b."""
     d = load(quick, "fig8")
     rows = d["rows"]
     assert [r["tau_b"] for r in rows] == list(figures.Config.quick_config().tau_b)

@@ -27,14 +27,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import seed as hyp_seed
 from hypothesis import strategies as st
 
-from gpu import guard
-from workbench import session as sessions
 from workbench.cli import main
-from workbench.errors import WorkbenchError
-from workbench.methods import METHODS, Param, make_method, method_class
-from workbench.methods.stratified import Stratified
-from workbench.render import Renderer
-from workbench.scene import Scene
+from workbench.core.errors import WorkbenchError
+from workbench.core.scene import Scene
+from workbench.engine import session as sessions
+from workbench.engine.methods import METHODS, Param, make_method, method_class
+from workbench.engine.methods.stratified import Stratified
+from workbench.engine.render import Renderer
+from workbench.gpu import guard
 
 FUZZ = {"derandomize": True, "database": None,
         "suppress_health_check": [HealthCheck.too_slow, HealthCheck.function_scoped_fixture]}

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import STATIC_CAMERA, brick_with_camera, renderer
 
-from workbench.groundtruth import SIGMA_GT, GroundTruth, cache_dir
+from conftest import STATIC_CAMERA, brick_with_camera, renderer
+from workbench.engine.groundtruth import SIGMA_GT, GroundTruth, cache_dir
 
 # 16×12 pixels of the brick wall at distance 6: each pixel spans ~0.36 units, several bricks and
 # mortar lines: a high-frequency region where one sample per pixel is far from the pixel's mean.
@@ -128,9 +128,8 @@ def test_cache_round_trip(gt_renderer, workbench_cache):
 def test_cache_key_covers_the_host_code_and_every_included_kernel():
     """The key hashes the host code a sample goes through (motion, rays, rng, scene, materials, the build)
     and the ground-truth kernels with everything they include (followed through #include)."""
-    from gpu.context import SHADER_DIR
-    from workbench import groundtruth as g
-
+    from workbench.engine import groundtruth as g
+    from workbench.gpu.context import SHADER_DIR
     names = {p.name for p in g.HOST_SOURCES}
     assert {"motion.py", "rng.py", "render.py", "scene.py", "materials.py", "groundtruth.py", "context.py"} <= names
     assert all(p.exists() for p in g.HOST_SOURCES)
@@ -147,8 +146,7 @@ def test_cache_key_covers_the_host_code_and_every_included_kernel():
 def test_cache_key_changes_with_any_source_byte(tmp_path):
     """The code digest is a function of the files' contents: the same bytes give the same digest, and one
     byte changed in any one of them (host code or kernel) gives another."""
-    from workbench import groundtruth as g
-
+    from workbench.engine import groundtruth as g
     files = g.sample_sources()
     copies = []
     for i, f in enumerate(files):
@@ -171,7 +169,7 @@ def test_cache_key_changes_with_any_source_byte(tmp_path):
 
 def test_cache_key_covers_the_scene_normals(gpu):
     """A mesh whose normals change (same vertices and triangles) gets another cache entry."""
-    from workbench.groundtruth import code_digest, scene_digest
+    from workbench.engine.groundtruth import code_digest, scene_digest
 
     scene = brick_with_camera(STATIC_CAMERA)
     r = renderer(scene, GT_SIZE, gpu)

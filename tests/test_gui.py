@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN
 
-from workbench import session as sessions
+from conftest import BRICK_PAN
+from workbench.engine import session as sessions
 
 W, H = 64, 48
 
@@ -119,8 +119,8 @@ def test_real_window_under_xvfb(tmp_path, shot):
 
 def test_psnr_plot_points_equal_run_metrics():
     """The live plot's points are the PSNRs `workbench run` reports for the same frames."""
+    from workbench.engine.loop import run
     from workbench.gui.model import WorkbenchModel
-    from workbench.run import run
 
     s = sessions.load(BRICK_PAN)
     s.size, s.gt_samples, s.frames, s.quality_every = (W, H), 8, 9, 4

@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN
 
-from workbench import session as sessions
+from conftest import BRICK_PAN
+from workbench.engine import session as sessions
 
 W, H = 64, 48
 
@@ -139,6 +139,7 @@ def test_zoom_inset_shows_the_region_magnified(qtbot, window, tmp_path):
     out = tmp_path / "zoom.png"
     window.views.screenshot(out)
     import matplotlib.image
+
     from workbench.gui.views import INSET, LABEL_PX
 
     img = matplotlib.image.imread(out)[..., :3]
@@ -179,7 +180,7 @@ def test_stratified_n_control(qtbot, window):
 def test_save_open_and_record(qtbot, window, tmp_path):
     """Save writes the current settings as a session; open loads it in a new window (a bad file keeps
     this one and says why); record writes the same recording `workbench run --record` does."""
-    from workbench.recording import Recording
+    from workbench.io.recording import Recording
 
     _wait_frame(qtbot, window, 0)
     window.panel.widgets[("jittered", "alpha")].setValue(0.35)
@@ -237,7 +238,7 @@ def test_replay_window_shows_recorded_frames(qtbot, tmp_path):
     from workbench.cli import main
     from workbench.gui.sources import RecordingSource
     from workbench.gui.window import WorkbenchWindow
-    from workbench.recording import Recording, replay_session
+    from workbench.io.recording import Recording, replay_session
 
     s = _session(frames=4)
     s.methods = ["noaa", "ss2", "ss3", "amortized"]
@@ -277,7 +278,7 @@ def test_replay_screenshot_headless(tmp_path):
 
     from workbench.cli import main
     from workbench.gui.views import LABEL_PX
-    from workbench.recording import Recording
+    from workbench.io.recording import Recording
 
     s = _session(frames=3)
     s.methods = ["noaa", "amortized"]
@@ -287,7 +288,7 @@ def test_replay_screenshot_headless(tmp_path):
                  str(tmp_path / "o"), "--quiet"]) == 0
     assert main(["replay", str(tmp_path / "r.zarr"), "--screenshot", str(tmp_path / "r.png"), "--frame", "2"]) == 0
     img = matplotlib.image.imread(tmp_path / "r.png")[..., :3]
-    from workbench.report import file_mode
+    from workbench.core.files import file_mode
 
     for f in (tmp_path / "r.png", tmp_path / "o" / "summary.json"):  # atomic writes keep the usual mode
         assert f.stat().st_mode & 0o777 == file_mode(), f
@@ -315,8 +316,8 @@ def test_flip_view_toggles_beside_the_difference_and_exports_video(qtbot, window
     import imageio.v2 as imageio
     from PySide6 import QtCore, QtTest
 
-    from workbench.flip import flip_map, flip_rgb
-    from workbench.video import Layout
+    from workbench.analysis.flip import flip_map, flip_rgb
+    from workbench.experiments.video import Layout
 
     assert window.wait_for(0, 240)
     window.activateWindow()

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import cast_host, make_scene, renderer, wall
 from reference import jittered as ref
 
-from workbench import rng
-from workbench.methods.jittered import JitteredReprojection
+from conftest import cast_host, make_scene, renderer, wall
+from workbench.engine import rng
+from workbench.engine.methods.jittered import JitteredReprojection
 
 W, H = 64, 48  # the sliding_box_scene fixture's size (conftest)
 
@@ -125,7 +125,7 @@ def test_fail_mask_matches_geometry(gpu):
 
 def launch_update(gpu, sample, p_c, n_c, frame_prev, hist, have, alpha, depth_tol, width=W, height=H):
     """(history (N·4,) float16, colour (N, 3), fail (N,)) from one direct launch of jittered_update."""
-    from workbench.scene import FRAME_LAYOUT
+    from workbench.core.scene import FRAME_LAYOUT
 
     n = width * height
     k = gpu.kernel("jittered/update.cl", "jittered_update", FRAME_LAYOUT)
@@ -151,7 +151,8 @@ def subpixel_pan(shift: float = 0.3):
 
 
 def test_background_texel_in_footprint_fails(gpu):
-    """A background texel (depth 0) among the 4 a fetch reads rejects it, even at small weight and a loose depth test."""
+    """A background texel (depth 0) among the 4 a fetch reads rejects it, even at small weight and a
+    loose depth test."""
     sc = subpixel_pan(0.3)
     r = renderer(sc, (W, H), gpu)
     p_c, n_c = cast_host(r, 1, r.pixel_centers())

@@ -26,10 +26,10 @@ import pathlib
 import numpy as np
 import pyopencl as cl
 import pytest
-
 from reference import materials as ref
 
-from gpu.context import exactness_options
+from workbench.core.materials import material_defines
+from workbench.gpu.context import exactness_options
 
 SHADERS = pathlib.Path(__file__).resolve().parents[1] / "shaders"
 
@@ -146,7 +146,8 @@ class Harness:
         self.ctx = ctx
         self.queue = cl.CommandQueue(ctx)
         # Built as gpu/context.py builds every program: IEEE division and sqrt where the device has them.
-        prg = cl.Program(ctx, HARNESS).build(options=["-I", str(SHADERS), *exactness_options(ctx.devices[0])])
+        layout = [f"-D{k}={v}" for k, v in material_defines().items()]  # ids and slots: materials.py
+        prg = cl.Program(ctx, HARNESS).build(options=["-I", str(SHADERS), *layout, *exactness_options(ctx.devices[0])])
         self.k = {name: cl.Kernel(prg, name) for name in ("eval_one", "eval_x8", "noise_one", "noise_x8", "light_only")}
         self.scene = self.buf(np.array([*EYE, *LIGHT, *LIGHT_COLOR, AMBIENT], np.float32))
 
@@ -180,7 +181,8 @@ class Harness:
 
     def material(self, name, p, n, prm, lanes: str = "one") -> dict[str, np.ndarray]:
         count = len(p)
-        return self.evaluate(p, n, np.full(count, KIND[name]), np.zeros(count), np.asarray(prm, np.float32)[None], lanes)
+        return self.evaluate(p, n, np.full(count, KIND[name]), np.zeros(count), np.asarray(prm, np.float32)[None],
+                             lanes)
 
 
 @pytest.fixture(scope="module")
@@ -217,7 +219,8 @@ def assert_close(got: dict, want: dict, what: str):
     for key in ("albedo", "normal", "ks", "shininess", "color"):
         err = np.abs(got[key] - want[key])
         worst = np.unravel_index(np.argmax(err), err.shape)
-        assert err.max() <= TOL, f"{what}: {key} differs by {err.max():.3g} at {worst} ({got[key][worst]} vs {want[key][worst]})"
+        assert err.max() <= TOL, (f"{what}: {key} differs by {err.max():.3g} at {worst} "
+                                  f"({got[key][worst]} vs {want[key][worst]})")
 
 
 # }}}

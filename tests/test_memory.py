@@ -10,12 +10,12 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN, renderer
 
+from conftest import BRICK_PAN, renderer
 from workbench.cli import main
-from workbench.methods import make_method
-from workbench.methods.base import FrameOutput, held_device_bytes
-from workbench.session import load
+from workbench.engine.methods import make_method
+from workbench.engine.methods.base import FrameOutput, held_device_bytes
+from workbench.engine.session import load
 
 W, H = 32, 24
 KEYS = ("noaa", "jittered", "ss2", "taa", "amortized")

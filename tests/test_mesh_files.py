@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import make_scene
 
+from conftest import make_scene
 from workbench.cli import main
-from workbench.errors import WorkbenchError
-from workbench.methods import make_method
-from workbench.render import Renderer
+from workbench.core.errors import WorkbenchError
+from workbench.engine.methods import make_method
+from workbench.engine.render import Renderer
 
 W, H = 32, 24
 CAMERA = {"eye": [0.4, 0.9, 4.0], "target": [0, 0, 0], "fov_y": 45}

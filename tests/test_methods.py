@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import PAN_CAMERA, brick_with_camera, psnr, renderer
 
-from workbench.groundtruth import GroundTruth
-from workbench.methods import make_method
-from workbench.methods.stratified import stratified_offsets
-from workbench.run import run
-from workbench.session import Session
+from conftest import PAN_CAMERA, brick_with_camera, psnr, renderer
+from workbench.engine.groundtruth import GroundTruth
+from workbench.engine.loop import run
+from workbench.engine.methods import make_method
+from workbench.engine.methods.stratified import stratified_offsets
+from workbench.engine.session import Session
 
 SIZE = (64, 48)
 ALL = ["noaa", "jittered", "ss2", "ss3", "ss4"]

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from conftest import BRICK_PAN
 
+from conftest import BRICK_PAN
 from workbench.cli import main
 
 COMMANDS = {

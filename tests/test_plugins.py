@@ -1,4 +1,4 @@
-"""User methods (workbench/plugins.py): the examples run from a copy outside the repository
+"""User methods (workbench/engine/plugins.py): the examples run from a copy outside the repository
 (`workbench run --plugin`, a recording of the user method, `pytest` on the example test file with
 the installed pytest plugin); a session's `plugins`; entry points; the GUI window showing a user
 method's parameters and maps from its render processes; and every broken plugin as one line
@@ -17,8 +17,8 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from conftest import REPO, run_on_xvfb
 
+from conftest import REPO, run_on_xvfb
 from workbench.cli import main
 
 EXAMPLES = REPO / "examples"
@@ -29,8 +29,7 @@ TINY = ["--size", "32x24", "--frames", "3", "--gt-samples", "8", "--quiet"]
 @pytest.fixture(autouse=True)
 def fresh_plugins():
     """Every test starts and ends with no plugin method registered (the registry is process-wide)."""
-    from workbench import plugins
-
+    from workbench.engine import plugins
     plugins.unload_all()
     yield
     plugins.unload_all()
@@ -89,7 +88,7 @@ def test_run_plugin_from_a_copy_of_the_examples(copy, tutorial):
 def test_replay_loads_the_recorded_plugin(copy, tutorial):
     """A recording of a user method finds it again (the GUI replay reads its PARAMS and MAPS)."""
     from workbench.gui.model import view_names
-    from workbench.recording import Recording, replay_session
+    from workbench.io.recording import Recording, replay_session
 
     s = replay_session(Recording(copy / "out" / "mine.zarr"))
     assert s.plugins == [(copy / "taa_wide.py").resolve()]
@@ -123,8 +122,7 @@ def test_requires_opencl_skips_cleanly_without_a_device(tmp_path):
 
 def test_session_plugins_and_save(tmp_path):
     """`plugins = [...]` in a session loads the file relative to it; saving writes it back relative."""
-    from workbench import session as sessions
-
+    from workbench.engine import session as sessions
     shutil.copy(EXAMPLES / "taa_wide.py", tmp_path / "mine.py")
     shutil.copytree(EXAMPLES / "scenes", tmp_path / "scenes")
     (tmp_path / "s.toml").write_text('[session]\nversion = 1\nscene = "scenes/wall.toml"\nmethods = ["taa_wide"]\n'
@@ -144,7 +142,7 @@ def _plugin(tmp_path: Path, name: str, body: str) -> Path:
 
 RENDERS = """
     import numpy as np
-    from workbench.methods import Method
+    from workbench.engine.methods import Method
 
     class Wrong(Method):
         key = "wrong"
@@ -159,16 +157,16 @@ BROKEN = {
                      "named 'not_a_module_anywhere' (line 2)"),
     "syntax error": ("x = 1\ndef f(:\n", "import failed: SyntaxError: invalid syntax (line 2)"),
     "raises on import": ("raise RuntimeError('no licence')\n", "import failed: RuntimeError: no licence (line 1)"),
-    "no method": ("x = 1\n", "defines no subclass of workbench.methods.Method"),
-    "missing key": ("from workbench.methods.taa import TemporalAA\nclass Mine(TemporalAA):\n    pass\n",
+    "no method": ("x = 1\n", "defines no subclass of workbench.engine.methods.Method"),
+    "missing key": ("from workbench.engine.methods.taa import TemporalAA\nclass Mine(TemporalAA):\n    pass\n",
                     "class Mine sets no key of its own"),
-    "built-in key": ("from workbench.methods.taa import TemporalAA\nclass Mine(TemporalAA):\n    key = 'noaa'\n",
+    "built-in key": ("from workbench.engine.methods.taa import TemporalAA\nclass Mine(TemporalAA):\n    key = 'noaa'\n",
                      "class Mine: key 'noaa' is a built-in method's"),
-    "bad key": ("from workbench.methods.taa import TemporalAA\nclass Mine(TemporalAA):\n    key = 'my method'\n",
+    "bad key": ("from workbench.engine.methods.taa import TemporalAA\nclass Mine(TemporalAA):\n    key = 'my method'\n",
                 "key 'my method' must be"),
-    "bad PARAMS": ("from workbench.methods.taa import TemporalAA\nclass Mine(TemporalAA):\n    key = 'mine'\n"
-                   "    PARAMS = {'a': 1}\n", "PARAMS must be a dict of name -> workbench.methods.Param"),
-    "no _render": ("from workbench.methods import Method\nclass Mine(Method):\n    key = 'mine'\n",
+    "bad PARAMS": ("from workbench.engine.methods.taa import TemporalAA\nclass Mine(TemporalAA):\n    key = 'mine'\n"
+                   "    PARAMS = {'a': 1}\n", "PARAMS must be a dict of name -> workbench.engine.methods.Param"),
+    "no _render": ("from workbench.engine.methods import Method\nclass Mine(Method):\n    key = 'mine'\n",
                    "class Mine does not implement _render"),
 }
 
@@ -224,8 +222,8 @@ def test_missing_plugin_files_name_the_option_or_the_session(tmp_path, capsys):
 
 
 def test_two_plugins_with_one_key(tmp_path, capsys):
-    a = _plugin(tmp_path, "a.py", "from workbench.methods.noaa import NoAA\nclass A(NoAA):\n    key = 'same'\n")
-    b = _plugin(tmp_path, "b.py", "from workbench.methods.noaa import NoAA\nclass B(NoAA):\n    key = 'same'\n")
+    a = _plugin(tmp_path, "a.py", "from workbench.engine.methods.noaa import NoAA\nclass A(NoAA):\n    key = 'same'\n")
+    b = _plugin(tmp_path, "b.py", "from workbench.engine.methods.noaa import NoAA\nclass B(NoAA):\n    key = 'same'\n")
     rc = main(["devices", "--plugin", str(a), "--plugin", str(b)])
     assert rc == 2
     assert capsys.readouterr().err == (f"workbench: error: {b.resolve()}: class B: key 'same' is already defined by "
@@ -243,13 +241,13 @@ def _dist(site: Path, value: str, module: str) -> None:
 
 
 def test_entry_point_method_is_found_by_key(tmp_path, monkeypatch):
-    from workbench.methods import method_class
-    from workbench.run import run
-    from workbench.session import Session
-    from workbench.scene import Scene
+    from workbench.core.scene import Scene
+    from workbench.engine.loop import run
+    from workbench.engine.methods import method_class
+    from workbench.engine.session import Session
 
     _dist(tmp_path, "userpkg:Half", textwrap.dedent("""
-        from workbench.methods.noaa import NoAA
+        from workbench.engine.methods.noaa import NoAA
 
         class Half(NoAA):
             key = "half"
@@ -286,7 +284,7 @@ def test_window_shows_the_user_methods_params_and_maps(copy, tmp_path):
     script = textwrap.dedent(f"""
         import json, sys
         from PySide6 import QtWidgets
-        from workbench import session as sessions
+        from workbench.engine import session as sessions
         from workbench.gui.window import WorkbenchWindow
 
         app = QtWidgets.QApplication([])
@@ -315,9 +313,9 @@ def test_window_shows_the_user_methods_params_and_maps(copy, tmp_path):
 def test_bench_and_dask_specs_carry_the_plugin(tmp_path, capsys):
     """The bench table has the user method's row; a Dask worker's session (rebuilt from the spec
     the client sends) imports the plugin file itself."""
-    from workbench import plugins
-    from workbench.distributed import session_from_spec, session_spec
-    from workbench.session import load
+    from workbench.engine import plugins
+    from workbench.engine.session import load
+    from workbench.scale.distributed import session_from_spec, session_spec
 
     out = tmp_path / "bench"
     rc = main(["bench", str(EXAMPLES / "session.toml"), "--methods", "noaa,taa_wide", "--repeats", "1", "--no-sweep",

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import cast_host, renderer
 from reference import rays as ref
 from scipy import stats
 
-from workbench import rng
-from workbench.alpha_table import PHI, SIGMA_JITTER
+from conftest import cast_host, renderer
+from workbench.engine import rng
+from workbench.engine.alpha_table import PHI, SIGMA_JITTER
 
 # Random123 kat_vectors, "philox4x32 10": (counter, key) -> output.
 KAT = [

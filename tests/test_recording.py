@@ -11,11 +11,11 @@ import time
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN, REPO
 
+from conftest import BRICK_PAN, REPO
 from workbench.cli import main
-from workbench.errors import WorkbenchError
-from workbench.recording import Recording
+from workbench.core.errors import WorkbenchError
+from workbench.io.recording import Recording
 
 ARGS = ["--size", "32x24", "--frames", "3", "--gt-samples", "8", "--methods", "noaa,amortized", "--quiet"]
 
@@ -107,7 +107,7 @@ def test_bad_recordings_are_clear_errors(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
     import zarr
 
-    from workbench.recording import FORMAT, VERSION
+    from workbench.io.recording import FORMAT, VERSION
 
     zarr.open_group(str(tmp_path / "half.zarr"), mode="w-", attributes={"format": FORMAT, "version": VERSION})
     assert main(["replay", str(tmp_path / "half.zarr"), "--out", str(tmp_path / "o")]) == 2  # header, no fields
@@ -135,7 +135,7 @@ def test_replay_writes_the_same_reports(recorded, tmp_path):
 
 def test_replay_refuses_incomplete(tmp_path, capsys):
     """Replaying a recording that stopped mid-way is a one-line error naming where it stopped."""
-    from workbench.recording import Recorder
+    from workbench.io.recording import Recorder
 
     rec = Recorder(tmp_path / "part.zarr", {}, (4, 3), 5, 0, "dev", ["noaa"], [0], "brick")
     del rec
@@ -147,8 +147,7 @@ def test_replay_refuses_incomplete(tmp_path, capsys):
 def test_cross_device_criterion():
     """On another device a frame passes when at most 1 % of pixels differ by more than 2e-3 and its PSNR against
     the recording is at least 40 dB; on the recording's device only bit for bit passes."""
-    from workbench import recording as R
-
+    from workbench.io import recording as R
     rng = np.random.default_rng(0)
     rec = rng.random((100, 100, 3)).astype(np.float32) * 0.8 + 0.1
     n = rec.shape[0] * rec.shape[1]
@@ -182,7 +181,7 @@ def test_verify_on_another_device(tmp_path, capsys, monkeypatch):
     import re
     import shutil
 
-    from gpu import context
+    from workbench.gpu import context
 
     rec = tmp_path / "rec.zarr"
     args = [*ARGS[:-3], "--methods", "noaa,taa", "--quiet"]

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import cast_host, make_scene, renderer, wall
 from reference import reproject as ref
 
-from workbench.scene import FRAME_LAYOUT
+from conftest import cast_host, make_scene, renderer, wall
+from workbench.core.scene import FRAME_LAYOUT
 
 W, H = 64, 48
 
@@ -396,7 +396,7 @@ def test_mesh_file_renders_like_primitive(gpu, tmp_path, ext):
 
 def test_mesh_path_relative_to_scene_file(gpu, tmp_path):
     """A mesh path in a scene file is read relative to that file's folder."""
-    from workbench.scene import Scene
+    from workbench.core.scene import Scene
 
     (tmp_path / "meshes").mkdir()
     write_mesh(tmp_path / "meshes" / "box.ply")

@@ -3,22 +3,23 @@ huge depth ranges and empty frames render with every method, finite, with the ke
 inputs beyond what float32 kernels can represent are refused with a one-line error naming the
 field; and the guard itself names the pass that wrote a NaN.
 
-Every method comes from the registry (stability.all_methods()). Images are 32×24 or smaller."""
+Every method comes from the registry (stability_report.all_methods()). Images are 32×24 or smaller."""
 
 from __future__ import annotations
 
 import numpy as np
 import pyopencl as cl
 import pytest
-from conftest import REPO, STATIC_CAMERA, make_scene, scene_dict, wall
 
-from gpu import guard
-from gpu.context import SHADER_DIR
-from workbench import metrics, stability
-from workbench.errors import WorkbenchError
-from workbench.methods import make_method
-from workbench.render import DEPTH_MAX, Renderer
-from workbench.scene import Scene
+from conftest import REPO, STATIC_CAMERA, make_scene, scene_dict, wall
+from workbench.analysis import metrics
+from workbench.core.errors import WorkbenchError
+from workbench.core.scene import Scene
+from workbench.engine.methods import make_method
+from workbench.engine.render import DEPTH_MAX, Renderer
+from workbench.experiments import stability as stability_report
+from workbench.gpu import guard
+from workbench.gpu.context import SHADER_DIR
 
 SIZE = (32, 24)
 
@@ -33,7 +34,7 @@ def render_all(scene, frames=3, size=SIZE, gpu_ctx=None, methods=None):
     """{method: [FrameOutput per frame]} for every method, each output checked finite."""
     r = Renderer(scene, *size, gpu_ctx)
     out = {}
-    for key in methods or stability.all_methods():
+    for key in methods or stability_report.all_methods():
         m = make_method(key, r)
         outs = [m.render(t) for t in range(frames)]
         for t, o in enumerate(outs):
@@ -162,9 +163,9 @@ def test_huge_depth_range(gpu):
 def test_all_background_frame(gpu, tmp_path):
     """Nothing in view: every method gives the background (to float rounding of its box filter), no
     extra evaluation, and a run's reports survive a PSNR of inf (identical images)."""
-    from workbench import report
-    from workbench.run import run
-    from workbench.session import Session
+    from workbench.engine.loop import run
+    from workbench.engine.session import Session
+    from workbench.io import report
 
     sc = make_scene([wall(translate=[0, 0, 20])])
     _, outs = render_all(sc, gpu_ctx=gpu)

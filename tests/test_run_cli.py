@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN, BRICK_TOML, REPO
 
-from gpu import context
+from conftest import BRICK_PAN, BRICK_TOML, REPO
 from workbench.cli import main
+from workbench.gpu import context
 
 ALL = ["noaa", "jittered", "ss2", "ss3", "ss4"]
 # The five methods of SPEC §6.1–6.3, named explicitly (the session may list more).
@@ -155,9 +155,9 @@ def test_command_line(tmp_path):
 
 def test_quality_frames_start_and_step():
     """quality_start / quality_every pick the measured frames; a schedule that measures nothing is a clear error."""
-    from workbench.errors import WorkbenchError
-    from workbench.run import quality_frames
-    from workbench.session import load
+    from workbench.core.errors import WorkbenchError
+    from workbench.engine.loop import quality_frames
+    from workbench.engine.session import load
 
     s = load(BRICK_PAN)
     s.start, s.frames, s.quality_every = 0, 60, 12
@@ -173,7 +173,7 @@ def test_quality_frames_start_and_step():
 
 def test_pareto_front():
     """The Pareto front keeps exactly the points no other point beats on both cost and quality."""
-    from workbench.bench import pareto
+    from workbench.experiments.bench import pareto
 
     pts = [(1.0, 20.0), (2.0, 25.0), (3.0, 24.0), (10.0, 30.0), (2.5, 25.0), (0.5, 10.0)]
     assert pareto(pts) == [5, 0, 1, 3]

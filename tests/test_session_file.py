@@ -6,9 +6,9 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import REPO
 
-from workbench import session as sessions
+from conftest import REPO
+from workbench.engine import session as sessions
 
 SHIPPED = sorted((REPO / "sessions").glob("*.toml"))
 
@@ -41,7 +41,7 @@ def test_save_load_round_trip(path: Path, suffix: str, tmp_path: Path):
 
 def test_save_refuses_scene_only(tmp_path: Path):
     """A scene file run as a session has no session scene path: saving says so instead of writing."""
-    from workbench.errors import WorkbenchError
+    from workbench.core.errors import WorkbenchError
 
     s = sessions.load(REPO / "sessions" / "scenes" / "brick.toml")
     with pytest.raises(WorkbenchError, match="scene"):

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SESSIONS, TINY, make_scene
 
-from workbench import session as session_mod
-from workbench.errors import WorkbenchError
-from workbench.run import run
+from conftest import SESSIONS, TINY, make_scene
+from workbench.core.errors import WorkbenchError
+from workbench.engine import session as session_mod
+from workbench.engine.loop import Sink, run
 
 SESSION_FILES = sorted(SESSIONS.glob("*.toml"))
 ALL_METHODS = ["noaa", "jittered", "ss2", "ss3", "ss4", "amortized", "taa"]
@@ -42,7 +42,7 @@ def test_shipped_session_runs(path, gpu):
             if a.dtype.kind in "fc":
                 assert np.all(np.isfinite(a)), f"{path.stem}/{key} frame {t}: non-finite map {name}"
 
-    res = run(s, progress=False, on_frame=check)
+    res = run(s, progress=False, sinks=[Sink(output=check)])
     assert seen == {k: 2 for k in ALL_METHODS}
     for key in ALL_METHODS:
         assert np.all(np.isfinite(res.showcase[key]))

@@ -1,4 +1,4 @@
-"""The stability measures (workbench/stability.py) on constructed data, where the answer is known,
+"""The stability measures (workbench/experiments/stability.py) on constructed data, where the answer is known,
 and the Stability section of BENCHMARKS.md (markers kept, the rest of the file untouched)."""
 
 from __future__ import annotations
@@ -7,10 +7,11 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import STATIC_CAMERA, make_scene, wall
 
-from workbench import stability
-from workbench.stability import Event
+from conftest import STATIC_CAMERA, make_scene, wall
+from workbench.analysis import stability
+from workbench.analysis.stability import Event
+from workbench.experiments import stability as stability_report
 
 # {{{ recovery
 
@@ -159,9 +160,9 @@ def test_method_summary_from_rows():
 
 def test_all_methods_follows_the_registry():
     """Every registry key and ss2..ss4 (a method registered later is in the list without edits)."""
-    from workbench.methods import METHODS
+    from workbench.engine.methods import METHODS
 
-    keys = stability.all_methods()
+    keys = stability_report.all_methods()
     assert set(METHODS) <= set(keys) and {"ss2", "ss3", "ss4"} <= set(keys)
     assert len(keys) == len(set(keys))
 
@@ -176,16 +177,17 @@ def test_write_section_replaces_only_between_markers(tmp_path):
     changes, and notes after the NOTES marker survive a regeneration."""
     p = tmp_path / "BENCHMARKS.md"
     p.write_text("# Benchmarks\n\n## Cost\n\n| a | b |\n")
-    stability.write_section(p, "table one")
+    stability_report.write_section(p, "table one")
     text = p.read_text()
     assert text.startswith("# Benchmarks\n\n## Cost\n\n| a | b |\n")
-    assert f"{stability.BEGIN}\n## Stability\n\ntable one\n{stability.END}" in text
-    p.write_text(text.replace(stability.END, f"{stability.NOTES}\nby hand\n{stability.END}")
+    assert f"{stability_report.BEGIN}\n## Stability\n\ntable one\n{stability_report.END}" in text
+    p.write_text(text.replace(stability_report.END, f"{stability_report.NOTES}\nby hand\n{stability_report.END}")
                  + "\n## Later section\nkeep\n")
-    stability.write_section(p, "table two")
+    stability_report.write_section(p, "table two")
     text2 = p.read_text()
     assert "table one" not in text2 and "table two" in text2 and text2.endswith("## Later section\nkeep\n")
-    assert text2.count("## Stability") == 1 and f"table two\n\n{stability.NOTES}\nby hand\n{stability.END}" in text2
+    kept = f"table two\n\n{stability_report.NOTES}\nby hand\n{stability_report.END}"
+    assert text2.count("## Stability") == 1 and kept in text2
     assert text2.startswith("# Benchmarks\n\n## Cost\n\n| a | b |\n")
 
 
@@ -204,26 +206,26 @@ def case_summary(psnr_amortized=28.0, light_on_frames=9, extra=0.2):
 def test_markdown_marks_limitations():
     """The §8 marks appear on the amortized row when its figures cross the bars (below no-AA: ghost;
     slow after a light switched on: lag; ≥ 10 % extra evaluations: adaptive), and are explained."""
-    rows = stability.case_rows("case", case_summary(), residual_share=0.6)
+    rows = stability_report.case_rows("case", case_summary(), residual_share=0.6)
     assert rows[0]["marks"] == [] and rows[1]["marks"] == ["ghost", "lag", "adaptive"]
-    md = stability.markdown(rows)
+    md = stability_report.markdown(rows)
     assert "| case | amortized |" in md and "**ghost**, **lag**, **adaptive**" in md
     assert "| 20.0 % | 60.0 % |" in md and "cut@3: 9, light_on@12: 9, enter@21: –" in md
-    for k in stability.LIMITS:
+    for k in stability_report.LIMITS:
         assert f"- **{k}**: " in md
     # A slow recovery from a cut is no §8 lag; a recovery that never comes is.
-    quiet = stability.case_rows("case", case_summary(psnr_amortized=31.0, light_on_frames=2, extra=0.05))
+    quiet = stability_report.case_rows("case", case_summary(psnr_amortized=31.0, light_on_frames=2, extra=0.05))
     assert quiet[1]["marks"] == []
-    never = stability.case_rows("case", case_summary(psnr_amortized=31.0, light_on_frames=None, extra=0.05))
-    assert never[1]["marks"] == ["lag"] and "light_on@12: never" in stability.markdown(never)
+    never = stability_report.case_rows("case", case_summary(psnr_amortized=31.0, light_on_frames=None, extra=0.05))
+    assert never[1]["marks"] == ["lag"] and "light_on@12: never" in stability_report.markdown(never)
     # The table's PSNR mean can come from capped per-frame values.
-    capped = stability.case_rows("case", case_summary(), psnr_means={"noaa": 27.0, "amortized": 28.0})
+    capped = stability_report.case_rows("case", case_summary(), psnr_means={"noaa": 27.0, "amortized": 28.0})
     assert capped[1]["marks"] == ["lag", "adaptive"] and capped[0]["psnr_mean"] == 27.0
 
 
 def test_capped_psnr_mean():
     rows = [SimpleNamespace(psnr=p) for p in (20.0, float("inf"), 100.0, None)]
-    assert stability.capped_psnr_mean(rows) == pytest.approx((20 + 60 + 60) / 3)
+    assert stability_report.capped_psnr_mean(rows) == pytest.approx((20 + 60 + 60) / 3)
 
 # }}}
 
@@ -238,7 +240,7 @@ def test_stability_writes_only_into_out(tmp_path, monkeypatch, capsys):
     --benchmarks-md PATH also replaces that file's Stability section, keeping the rest."""
     from workbench.cli import main
 
-    case = stability.STRESS_DIR / "empty_frame.toml"
+    case = stability_report.STRESS_DIR / "empty_frame.toml"
     monkeypatch.chdir(tmp_path)
     assert main(["stability", str(case), *STRESS_ARGS, "--out", "o"]) == 0
     written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
@@ -249,7 +251,7 @@ def test_stability_writes_only_into_out(tmp_path, monkeypatch, capsys):
     md.write_text("# Mine\n\nkept\n")
     assert main(["stability", str(case), *STRESS_ARGS, "--out", "o2", "--benchmarks-md", str(md)]) == 0
     text = md.read_text()
-    assert text.startswith("# Mine\n\nkept\n") and stability.BEGIN in text and "| empty_frame | noaa |" in text
+    assert text.startswith("# Mine\n\nkept\n") and stability_report.BEGIN in text and "| empty_frame | noaa |" in text
     assert "--benchmarks-md BENCHMARKS.md" in text
     assert not (tmp_path / "BENCHMARKS.md").exists()
 
@@ -260,7 +262,7 @@ def test_stability_bad_benchmarks_md(tmp_path, monkeypatch, capsys, bad, why):
     from workbench.cli import main
 
     monkeypatch.chdir(tmp_path)
-    assert main(["stability", str(stability.STRESS_DIR / "empty_frame.toml"), *STRESS_ARGS, "--out", "o",
+    assert main(["stability", str(stability_report.STRESS_DIR / "empty_frame.toml"), *STRESS_ARGS, "--out", "o",
                  "--benchmarks-md", bad]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--benchmarks-md" in err[0] and why in err[0]
@@ -274,7 +276,7 @@ def test_stability_checks_every_session_first(tmp_path, monkeypatch, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text("[session]\nscene = 'nothere.toml'\n")
     out = tmp_path / "o"
-    assert main(["stability", str(stability.STRESS_DIR / "empty_frame.toml"), str(bad), *STRESS_ARGS,
+    assert main(["stability", str(stability_report.STRESS_DIR / "empty_frame.toml"), str(bad), *STRESS_ARGS,
                  "--out", str(out)]) == 2
     assert "bad.toml" in capsys.readouterr().err
     assert not out.exists()

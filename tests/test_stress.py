@@ -3,7 +3,7 @@ kernel guard on: every method over every frame of every case with finite outputs
 that leaves nothing of the old view and that amortized supersampling recovers from; adaptive
 evaluation (§5.3) exactly where a disocclusion uncovers surface; events that match the scene.
 
-Methods come from the registry (stability.all_methods()), so a method added later is covered.
+Methods come from the registry (stability_report.all_methods()), so a method added later is covered.
 Sizes are reduced from the sessions' 128×96 (32×24 to 64×48) to keep this file near 60 s."""
 
 from __future__ import annotations
@@ -11,16 +11,17 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from scipy import ndimage
 import pytest
+from scipy import ndimage
 
-from gpu import guard
-from workbench import metrics, stability
-from workbench import session as sessions
+from workbench.analysis import metrics, stability
 from workbench.cli import main
-from workbench.groundtruth import GroundTruth
-from workbench.methods import make_method
-from workbench.render import Renderer
+from workbench.engine import session as sessions
+from workbench.engine.groundtruth import GroundTruth
+from workbench.engine.methods import make_method
+from workbench.engine.render import Renderer
+from workbench.experiments import stability as stability_report
+from workbench.gpu import guard
 
 CASES = ["camera_cut", "empty_frame", "fast_light", "fast_pan", "fast_sweep", "horizon", "leave_reenter",
          "light_switch", "magnify", "thin_wires"]
@@ -36,12 +37,12 @@ def kernel_guard():
 
 
 def load(name: str):
-    return sessions.load(stability.STRESS_DIR / f"{name}.toml")
+    return sessions.load(stability_report.STRESS_DIR / f"{name}.toml")
 
 
 def test_stress_cases_present():
     """The ten cases of the issue ship, each a small session measured on every frame."""
-    assert sorted(p.stem for p in stability.stress_sessions()) == CASES
+    assert sorted(p.stem for p in stability_report.stress_sessions()) == CASES
     for name in CASES:
         s = load(name)
         assert 128 <= s.size[0] <= 256 and 16 <= s.frames <= 32 and s.quality_every == 1, name
@@ -57,7 +58,7 @@ def test_every_method_every_frame_finite(gpu, name):
     guard saw no NaN/Inf in any buffer any pass wrote)."""
     s = load(name)
     r = Renderer(s.scene, 32, 24, gpu)
-    methods = {k: make_method(k, r, s.params.get(k), seed=s.seed) for k in stability.all_methods()}
+    methods = {k: make_method(k, r, s.params.get(k), seed=s.seed) for k in stability_report.all_methods()}
     for t in s.frame_range:
         for key, m in methods.items():
             out = m.render(t)
@@ -82,7 +83,7 @@ def cut_run(gpu):
     gt = GroundTruth(r, samples=64, seed=s.seed)
     refs = {t: gt.render(t) for t in s.frame_range}
     outs = {}
-    for key in stability.all_methods():
+    for key in stability_report.all_methods():
         m = make_method(key, r, s.params.get(key), seed=s.seed)
         outs[key] = {t: m.render(t) for t in s.frame_range}
     return s, r, cut, refs, outs
@@ -267,7 +268,7 @@ def test_run_reports_stability(tmp_path, capsys):
     """`workbench run --debug` on a stress case: summary.json carries the events and each method's
     stability figures, stability.png is written, the printed summary names the recovery."""
     out = tmp_path / "out"
-    rc = main(["run", str(stability.STRESS_DIR / "camera_cut.toml"), "--out", str(out), "--size", "32x24",
+    rc = main(["run", str(stability_report.STRESS_DIR / "camera_cut.toml"), "--out", str(out), "--size", "32x24",
                "--frames", "12", "--gt-samples", "16", "--methods", "noaa,amortized", "--debug"])
     assert rc == 0
     printed = capsys.readouterr().out

@@ -9,6 +9,8 @@ import json
 
 import numpy as np
 import pytest
+from reference import taa as ref
+
 from conftest import (
     SESSIONS,
     brick_with_camera,
@@ -18,13 +20,11 @@ from conftest import (
     renderer,
     wall,
 )
-from reference import taa as ref
-
 from workbench.cli import main
-from workbench.groundtruth import GroundTruth
-from workbench.methods import make_method
-from workbench.methods.taa import TemporalAA, halton_offset
-from workbench.scene import FRAME_LAYOUT, Scene
+from workbench.core.scene import FRAME_LAYOUT, Scene
+from workbench.engine.groundtruth import GroundTruth
+from workbench.engine.methods import make_method
+from workbench.engine.methods.taa import TemporalAA, halton_offset
 
 W, H = 64, 48  # the sliding_box_scene fixture's size (conftest)
 
@@ -68,7 +68,8 @@ def subpixel_pan(shift: float):
 
 
 def test_halton_offsets():
-    """Offsets are Halton(2,3) from index 1, minus 0.5: in [-0.5, 0.5), repeating with the period, shifted by the seed."""
+    """Offsets are Halton(2,3) from index 1, minus 0.5: in [-0.5, 0.5), repeating with the period,
+    shifted by the seed."""
     first = np.array([halton_offset(t, 8) for t in range(8)], np.float64)
     h2 = np.array([1, 1, 3, 1, 5, 3, 7, 1]) / np.array([2, 4, 4, 8, 8, 8, 8, 16])
     h3 = np.array([1, 2, 1, 4, 7, 2, 5, 8]) / np.array([3, 3, 9, 9, 9, 9, 9, 9])
@@ -167,7 +168,8 @@ def test_catmull_rom_reproduces_quadratics(gpu):
 
 
 def test_clip_moves_history_onto_box_toward_mean(gpu):
-    """Salvi's clip: a history outside μ ± γσ (YCoCg) moves along the segment toward μ onto the box; inside, it stays."""
+    """Salvi's clip: a history outside μ ± γσ (YCoCg) moves along the segment toward μ onto the box;
+    inside, it stays."""
     sc = subpixel_pan(0.3)
     r = renderer(sc, (W, H), gpu)
     p_c, n_c = cast_host(r, 1, r.pixel_centers())

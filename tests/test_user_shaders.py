@@ -1,4 +1,4 @@
-"""User shaders (workbench/user_shaders.py): the example scene with its user shader runs from a copy
+"""User shaders (workbench/core/user_shaders.py): the example scene with its user shader runs from a copy
 of examples/ outside the repository, as examples/README.md section 4 says; every method and the
 ground truth run it; a shader that does not build and a scene whose parameters do not fit the
 shader's declarations are one line each, exit 2, nothing written; the built-in materials' output
@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, run_on_xvfb
 from test_bad_input import check_one_line
 
+from conftest import REPO, run_on_xvfb
 from workbench.cli import main
-from workbench.errors import WorkbenchError
-from workbench.scene import Scene
+from workbench.core.errors import WorkbenchError
+from workbench.core.scene import Scene
 
 EXAMPLES = REPO / "examples"
 WORKBENCH = [sys.executable, "-m", "workbench.cli"]
@@ -64,7 +64,6 @@ def test_readme_section_runs_the_example_shader_from_a_copy(copy):
 
 def test_every_method_and_the_ground_truth_run_the_user_shader():
     from workbench import api
-
     s = api.from_scene(EXAMPLES / "scenes" / "stripes.toml", size=(32, 24), frames=2, gt_samples=4)
     keys = ["noaa", "jittered", "amortized", "taa", "ss2"]
     res = api.run(s, keys)
@@ -79,7 +78,7 @@ def test_every_method_and_the_ground_truth_run_the_user_shader():
 def test_the_user_shader_is_what_renders():
     """Its parameters reach the kernel: another stripe width gives another image; the built-in
     magenta (unknown kind) is nowhere."""
-    from workbench.render import Renderer
+    from workbench.engine.render import Renderer
 
     def image(width: float) -> np.ndarray:
         data = {"camera": {"eye": [0, 0, 6], "target": [0, 0, 0]},
@@ -179,7 +178,7 @@ def test_missing_shader_and_missing_function(copy, capfd):
 
 
 def test_source_is_in_the_scene_digest_and_the_ground_truth_key(copy):
-    from workbench.groundtruth import scene_digest
+    from workbench.engine.groundtruth import scene_digest
 
     scene_file = copy / "scenes" / "stripes.toml"
     a = Scene.load(scene_file)
@@ -206,7 +205,7 @@ def _mixed_scene(with_user: bool) -> Scene:
 def test_built_in_materials_are_the_same_bits_beside_a_user_shader():
     """A program built with a user shader shades the built-in materials' samples exactly as the
     program built without one: also in 8-lane groups that mix them with the user's lanes."""
-    from workbench.render import Renderer
+    from workbench.engine.render import Renderer
 
     plain, mixed = Renderer(_mixed_scene(False), 48, 36), Renderer(_mixed_scene(True), 48, 36)
     assert "USER_MATERIALS_H" not in plain.defines and "USER_MATERIALS_H" in mixed.defines
@@ -217,7 +216,8 @@ def test_built_in_materials_are_the_same_bits_beside_a_user_shader():
     same = obj_m == obj_p  # not behind the panel
     user = obj_m == 2
     assert user.sum() > 50 and same.sum() > 500 and {0, 1} <= set(obj_m[same].astype(int))
-    mixed_groups = [g for g in range(len(obj_m) // 8) if user[8 * g: 8 * g + 8].any() and not user[8 * g: 8 * g + 8].all()]
+    mixed_groups = [g for g in range(len(obj_m) // 8)
+                    if user[8 * g: 8 * g + 8].any() and not user[8 * g: 8 * g + 8].all()]
     assert mixed_groups  # lanes of both kinds in one 8-lane evaluation
     np.testing.assert_array_equal(cm.get()[same], cp.get()[same])
     # The relit modes' static layer (STATIC_OUT) too.
@@ -244,7 +244,7 @@ def test_dict_scene_resolves_against_the_working_folder(copy, monkeypatch):
 
 def test_debug_names_the_user_shader_that_makes_nan(copy, capfd, monkeypatch):
     """--debug (the kernel guard) stops at the shade pass and names the object and its user shader."""
-    from gpu import guard
+    from workbench.gpu import guard
 
     monkeypatch.setattr(guard, "ACTIVE", guard.ACTIVE)  # --debug turns it on for the process: restored after
     cl = copy / "scenes" / "stripes.cl"
@@ -266,7 +266,7 @@ def test_a_dask_workers_rebuilt_session_has_the_user_shader(copy):
     """What travels to a worker (the scene's data and file) rebuilds the user shader there, and the
     digest check refuses a worker whose shader file differs."""
     from workbench import api
-    from workbench.distributed import session_from_spec, session_spec
+    from workbench.scale.distributed import session_from_spec, session_spec
 
     spec = session_spec(api.from_scene(copy / "scenes" / "stripes.toml", size=(32, 24), frames=1))
     s = session_from_spec(spec)
@@ -286,7 +286,7 @@ def test_window_shows_the_user_shaders_params(copy, tmp_path):
     script = textwrap.dedent(f"""
         import json
         from PySide6 import QtWidgets
-        from workbench import session as sessions
+        from workbench.engine import session as sessions
         from workbench.gui.window import WorkbenchWindow
 
         app = QtWidgets.QApplication([])

@@ -11,8 +11,8 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import BRICK_PAN, TINY
 
+from conftest import BRICK_PAN, TINY
 from workbench.cli import main
 
 W, H = TINY
@@ -25,7 +25,7 @@ def recorded(tmp_path_factory, gpu):
     d = tmp_path_factory.mktemp("video")
     assert main(["run", str(BRICK_PAN), *TINY_RUN, "--out", str(d / "out"), "--record", str(d / "rec.zarr"),
                  "--quiet"]) == 0
-    from workbench.recording import Recording
+    from workbench.io.recording import Recording
 
     return d, Recording(d / "rec.zarr")
 
@@ -36,8 +36,7 @@ def recorded(tmp_path_factory, gpu):
 def test_temporal_error_does_not_count_motion():
     """A method that follows the ground truth's motion exactly has no temporal error, however much
     the frame changes; one that flickers has; lag is 1 for a method one frame behind, 0 in step."""
-    from workbench import metrics
-
+    from workbench.analysis import metrics
     rng = np.random.default_rng(1)
     gt0 = rng.random((H, W, 3))
     gt1 = np.roll(gt0, 3, axis=1)  # a pan
@@ -56,8 +55,9 @@ def test_run_reports_flip_temporal_error_and_lag(recorded):
     """summary.json has flip_mean/flip_max, temporal_error_mean/max and lag_frames_mean for every method;
     frames.csv's per-frame FLIP is flip_evaluator's on the recorded images; the lag is Fig. 10's
     estimator; replay reports the same numbers from the recording alone."""
-    from workbench import figures, metrics
-    from workbench.flip import flip
+    from workbench.analysis import metrics
+    from workbench.analysis.flip import flip
+    from workbench.experiments import figures
 
     d, rec = recorded
     summary = json.loads((d / "out" / "summary.json").read_text())
@@ -106,16 +106,16 @@ def _cell(layout, frame: np.ndarray, row: int, col: int) -> np.ndarray:
 
 def test_video_from_recording_renders_nothing_and_shows_the_recorded_colours(recorded, tmp_path):
     """From a recording: the asked-for frames at the grid's size, each colour cell the recorded frame
-    (within H.264 4:2:0 loss on a 48×36 aliased frame, and nearer to it than to any other method's), the ꟻLIP row darker where
-    FLIP is lower; no renderer, OpenCL or method module is imported; no temp file is left."""
-    from workbench.video import Layout
+    (within H.264 4:2:0 loss on a 48×36 aliased frame, and nearer to it than to any other method's),
+    the ꟻLIP row darker where FLIP is lower; no renderer, OpenCL or method module is imported; no temp file is left."""
+    from workbench.experiments.video import Layout
 
     d, rec = recorded
     out = tmp_path / "rec.mp4"
     code = (f"import sys; from workbench.cli import main; rc = main(['video', {str(rec.path)!r}, '--out', "
             f"{str(out)!r}, '--frames', '5', '--rows', 'color,flip,eval', '--fps', '5', '--quiet']); "
-            "bad = [m for m in sys.modules if m.startswith(('pyopencl', 'open3d', 'gpu', 'workbench.render', "
-            "'workbench.methods'))]; print(rc, bad); sys.exit(rc or len(bad))")
+            "bad = [m for m in sys.modules if m.startswith(('pyopencl', 'open3d', 'gpu', 'workbench.engine.render', "
+            "'workbench.engine.methods'))]; print(rc, bad); sys.exit(rc or len(bad))")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     frames = _read(out)
@@ -138,10 +138,10 @@ def test_video_from_recording_renders_nothing_and_shows_the_recorded_colours(rec
 def test_video_from_session_with_zoom_and_eval_row(tmp_path, gpu):
     """From a session: methods render here, ground truth every frame; --zoom magnifies the region by
     the largest whole factor; the ground-truth cell is GroundTruth's frame, cropped and magnified."""
-    from workbench import session as sessions
-    from workbench.groundtruth import GroundTruth
-    from workbench.render import Renderer
-    from workbench.video import Layout
+    from workbench.engine import session as sessions
+    from workbench.engine.groundtruth import GroundTruth
+    from workbench.engine.render import Renderer
+    from workbench.experiments.video import Layout
 
     out = tmp_path / "s.mp4"
     assert main(["video", str(BRICK_PAN), "--out", str(out), "--size", f"{W}x{H}", "--frames", "3",

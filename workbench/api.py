@@ -1,7 +1,6 @@
 """`workbench.api`: the Python API for scripts and tests, documented and kept stable.
 
     from workbench import api
-
     s = api.load("sessions/brick_pan.toml", size=(64, 48), frames=8)   # a session or a scene file
     res = api.run(s, ["amortized", "ss4"])                              # every method on the same frames
     res.psnr("amortized"), res.psnr("ss4")          # mean PSNR (dB) over the measured frames
@@ -21,12 +20,13 @@ import copy
 import dataclasses
 import math
 import statistics
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
-from workbench.errors import WorkbenchError
+from workbench.core.errors import WorkbenchError
 
 API_VERSION = 1
 SETTINGS = ("size", "frames", "start", "methods", "params", "seed", "quality_every", "quality_start", "gt_samples",
@@ -45,8 +45,7 @@ def load(path: str | Path, **settings: Any) -> Any:
     """A session file (or a scene file, run with the default settings), with `settings` over it
     (`SETTINGS`: size=(w, h), frames, start, methods, params={"taa": {"gamma": 2}}, seed,
     quality_every, quality_start, gt_samples, plugins=[files]); each checked as in a session file."""
-    from workbench import session as sessions
-
+    from workbench.engine import session as sessions
     p = Path(path)
     if not p.is_file():
         raise WorkbenchError("session or scene file not found", file=p)
@@ -55,8 +54,8 @@ def load(path: str | Path, **settings: Any) -> Any:
 
 def from_scene(scene: Any, **settings: Any) -> Any:
     """A session of a scene: a `Scene`, a scene file, or a scene as a dict (as its TOML would be)."""
-    from workbench.scene import Scene
-    from workbench.session import Session
+    from workbench.core.scene import Scene
+    from workbench.engine.session import Session
 
     if isinstance(scene, dict):
         scene = Scene.from_dict(copy.deepcopy(scene))
@@ -69,8 +68,9 @@ def from_scene(scene: Any, **settings: Any) -> Any:
 
 def configure(session: Any, **settings: Any) -> Any:
     """A copy of the session with `settings` over it (the session given is not changed)."""
-    from workbench import plugins, session as sessions
-    from workbench.render import check_size
+    from workbench.core.schema import check_size
+    from workbench.engine import plugins
+    from workbench.engine import session as sessions
 
     s = dataclasses.replace(session, methods=list(session.methods), plugins=list(session.plugins),
                             params={k: dict(v) for k, v in session.params.items()})
@@ -114,15 +114,14 @@ def _keys(methods: str | Iterable[str]) -> list[str]:
 
 def load_plugin(path: str | Path) -> list[str]:
     """Register the user methods of a Python file (as --plugin does): their keys."""
-    from workbench import plugins
-
+    from workbench.engine import plugins
     return plugins.load_file(path, field="plugin")
 
 
 def methods() -> list[str]:
     """Every method key there is: built-in, plugins loaded and installed ones, and ss1..ss16."""
-    from workbench import plugins
-    from workbench.methods import METHODS
+    from workbench.engine import plugins
+    from workbench.engine.methods import METHODS
 
     if plugins.entry_points():
         plugins.load_entry_points()
@@ -153,14 +152,14 @@ class GroundTruthStore:
 
 
 def run(session: Any, methods: str | Iterable[str] | None = None, *, renderer: Any = None,
-        ground_truth: GroundTruthStore | None = None, progress: bool = False, **settings: Any) -> "Result":
+        ground_truth: GroundTruthStore | None = None, progress: bool = False, **settings: Any) -> Result:
     """Render the session's methods (or `methods`) on the same frames and measure them against
     ground truth, as `workbench run` does. `session` is a Session or a session/scene file;
     `settings` as for `load`. `renderer` reuses a Renderer of the same scene and size (the
     default OpenCL device otherwise)."""
-    from workbench import run as runner
-    from workbench.groundtruth import GroundTruth
-    from workbench.render import Renderer
+    from workbench.engine import loop as runner
+    from workbench.engine.groundtruth import GroundTruth
+    from workbench.engine.render import Renderer
 
     s = load(session) if isinstance(session, (str, Path)) else session
     if methods is not None:
@@ -188,7 +187,8 @@ def run(session: Any, methods: str | Iterable[str] | None = None, *, renderer: A
     measured = set(runner.quality_frames(s))
     if ground_truth is not None:
         ground_truth.hits += len(measured & set(given))
-    raw = runner.run(s, progress=progress, renderer=renderer, on_gt=on_gt, ground_truth=given or None)
+    raw = runner.run(s, progress=progress, renderer=renderer, sinks=[runner.Sink(groundtruth=on_gt)],
+                     ground_truth=given or None)
     return Result(raw)
 
 
@@ -198,7 +198,7 @@ def _finite(v: Any) -> Any:
 
 class Result:
     """One run's results. `rows` are plain dicts (`ROW_KEYS`, a row per method and frame;
-    psnr, ssim and flicker are None on frames not measured); `raw` is workbench.run.RunResult."""
+    psnr, ssim and flicker are None on frames not measured); `raw` is workbench.engine.results.RunResult."""
 
     def __init__(self, raw: Any) -> None:
         self.raw = raw
@@ -211,7 +211,8 @@ class Result:
 
     def __repr__(self) -> str:
         q = ", ".join(f"{m} {self.psnr(m):.2f} dB" for m in self.methods)
-        return f"<workbench.api.Result {self.session.size[0]}x{self.session.size[1]}, {self.session.frames} frames: {q}>"
+        w, h = self.session.size
+        return f"<workbench.api.Result {w}x{h}, {self.session.frames} frames: {q}>"
 
     def _method(self, method: str) -> str:
         if method not in self.methods:
@@ -267,8 +268,7 @@ class Result:
 
     def write(self, out: str | Path) -> dict[str, Any]:
         """The reports of `workbench run` (summary.json, frames.csv, the PNGs) into a folder."""
-        from workbench import report
-
+        from workbench.io import report
         return report.write_all(self.raw, Path(out))
 
     def to_dataframe(self) -> Any:

@@ -6,7 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from workbench.errors import WorkbenchError
+from workbench.core.errors import WorkbenchError
+from workbench.core.files import SESSIONS_DIR
+from workbench.core.schema import parse_size
+
+DEFAULT_SESSION = SESSIONS_DIR / "brick_pan.toml"  # what `run` and `gui` open when given no session
 
 
 class _Parser(argparse.ArgumentParser):
@@ -16,29 +20,20 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"workbench: error: {message} (see {self.prog} --help)\n")
 
 
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = text.lower().split("x")
-        return int(w), int(h)
-    except ValueError:
-        raise WorkbenchError(f"'{text}' is not WxH (e.g. 512x384)", field="--size") from None
-
-
 def _apply_overrides(s, args: argparse.Namespace) -> None:
     """Command-line options over a session's settings, each checked like the session file's field."""
-    from workbench import session as sessions
-    from workbench.render import check_size
+    from workbench.core.schema import check_size
+    from workbench.engine import session as sessions
 
     if args.size is not None:  # --size= (empty) is not WxH either
-        s.size = _size(args.size)
+        s.size = parse_size(args.size)
         check_size(*s.size, field="--size")
     for opt, attr in (("frames", "frames"), ("quality_every", "quality_every"), ("gt_samples", "gt_samples"),
                       ("quality_start", "quality_start")):
         v = getattr(args, opt, None)
         if v is not None:
             setattr(s, attr, sessions.check_setting(opt, v, field="--" + opt.replace("_", "-")))
-    from workbench import plugins
-
+    from workbench.engine import plugins
     plugins.attach(s, getattr(args, "plugin_paths", []))  # --plugin files travel with the session
     if args.methods is not None:
         s.methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -50,7 +45,7 @@ def _open_device(args: argparse.Namespace):
     renders or is written: a missing device is a one-line error naming it, exit 2."""
     import os
 
-    from gpu.context import ENV, GpuError, use_device
+    from workbench.engine.devices import ENV, GpuError, use_device
 
     spec = getattr(args, "device", None)
     try:
@@ -71,7 +66,7 @@ def cmd_devices(args: argparse.Namespace) -> int:
     """The OpenCL platforms and devices there are, each with the name --device takes."""
     import os
 
-    from gpu.context import ENV, GpuError, _pick, default_device, devices
+    from workbench.engine.devices import ENV, GpuError, default_device, devices, pick
 
     try:
         infos = devices()
@@ -83,7 +78,7 @@ def cmd_devices(args: argparse.Namespace) -> int:
     note = "default"
     if os.environ.get(ENV):
         try:
-            chosen, note = _pick(os.environ[ENV]).spec, f"${ENV}"
+            chosen, note = pick(os.environ[ENV]).spec, f"${ENV}"
         except GpuError as exc:
             raise WorkbenchError(str(exc), field=ENV) from None
     for platform in dict.fromkeys(i.platform for i in infos):
@@ -96,34 +91,35 @@ def cmd_devices(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from workbench import report, session as sessions
-    from workbench.run import run
+    from workbench.engine import session as sessions
+    from workbench.engine.loop import Sink, run
+    from workbench.io import report
 
     if args.debug:  # every pass's written buffers checked for NaN/Inf (gpu/guard.py)
-        from gpu import guard
+        from workbench.engine.devices import enable_guard
 
-        guard.enable()
-    s = sessions.load(args.target)
+        enable_guard()
+    s = sessions.load(args.target or DEFAULT_SESSION)
     _apply_overrides(s, args)
     out = _check_out(args.out)
     gpu = _open_device(args)
-    from workbench.distributed import client_for
+    from workbench.scale.distributed import DaskFarm, client_for
 
     client = client_for(args.scheduler)  # None: all in this process; checked before anything is written
     on_row, recorder, verify_colors, rec_in = None, None, {}, None
     if args.verify:
-        from workbench.recording import Recording
+        from workbench.io.recording import Recording
 
         rec_in = Recording(args.verify)
         on_row = lambda m, t, o, row, sb: verify_colors.setdefault(m, {}).__setitem__(t, o.color)  # noqa: E731
     elif args.record:
-        from workbench.recording import Recorder
-        from workbench.run import quality_frames
+        from workbench.engine.loop import quality_frames
+        from workbench.io.recording import Recorder
 
         rec_path = Path(args.record)
         session_data = s.to_dict(rec_path.parent) if s.scene_path is not None else {}
         if s.plugins and not session_data:  # a scene file alone: the plugin files still travel (replay)
-            from workbench.plugins import relative
+            from workbench.engine.plugins import relative
 
             session_data = {"session": {"plugins": relative(s.plugins, rec_path.parent)}}
         device = gpu.device_name
@@ -131,9 +127,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                             s.scene.name)
         on_row = lambda m, t, o, row, sb: recorder.add(m, t, o.color, o.maps, row, sb, o.device_bytes)  # noqa: E731
     try:
-        result = run(s, progress=not args.quiet, sweep_jittered=args.sweep_jittered,
-                     on_row=on_row, on_gt=recorder.add_groundtruth if recorder is not None else None,
-                     client=client)
+        sink = Sink(row=on_row, groundtruth=recorder.add_groundtruth if recorder is not None else None)
+        result = run(s, progress=not args.quiet, sweep_jittered=args.sweep_jittered, sinks=[sink],
+                     farm=DaskFarm(client) if client is not None else None)
     except WorkbenchError:
         if recorder is not None:  # bad input found while rendering (a plugin's outputs): nothing half-written
             import shutil
@@ -142,7 +138,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise
     except KeyboardInterrupt:
         if recorder is not None:
-            from workbench.recording import Recording
+            from workbench.io.recording import Recording
 
             print(f"workbench: recording {args.record} stopped at {Recording(args.record).stopped_at()}; "
                   "the frames before it are readable", file=sys.stderr)
@@ -151,9 +147,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if client is not None:
             client.close()
     if rec_in is not None:
-        from workbench.recording import verify
-
-        from workbench.recording import criterion
+        from workbench.io.recording import criterion, verify
 
         bad, worst = verify(rec_in, verify_colors, result.device)
         for line in bad:
@@ -174,7 +168,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"{key:10s} PSNR {p if p is None else round(p, 2)!s:>6} dB  {m['ms_per_frame']:8.1f} ms/frame  "
                   f"{m['evals_per_pixel_mean']:.2f} evals/px  {m['state_bytes'] / npx:.1f} B/px state, "
                   + ("? " if dev is None else f"{dev / npx:.1f} ") + "B/px device memory")
-        from workbench.stability import summary_lines
+        from workbench.analysis.stability import summary_lines
 
         print("\n".join(summary_lines(summary)))
         print(f"wrote {out}/summary.json, frames.csv, side_by_side.png, psnr.png"
@@ -184,8 +178,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_stability(args: argparse.Namespace) -> int:
     """Every method on every stress case: the table of BENCHMARKS.md's Stability section."""
-    from workbench import stability
-
+    from workbench.experiments import stability
     paths = [Path(p) for p in args.sessions] or stability.stress_sessions()
     if not paths:
         raise WorkbenchError("no stress sessions found", field="sessions")
@@ -193,23 +186,22 @@ def cmd_stability(args: argparse.Namespace) -> int:
     bench_md = _check_benchmarks_md(args.benchmarks_md) if args.benchmarks_md else None
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if args.methods is not None else None
     if methods is not None:
-        from workbench import session as sessions
-
+        from workbench.engine import session as sessions
         sessions.check_methods(methods, {}, None, "--methods")
-    size = _size(args.size) if args.size is not None else None
+    size = parse_size(args.size) if args.size is not None else None
     if size:
-        from workbench.render import check_size
+        from workbench.core.schema import check_size
 
         check_size(*size, field="--size")
     for opt in ("frames", "gt_samples"):
         if getattr(args, opt) is not None:
-            from workbench.session import check_setting
+            from workbench.engine.session import check_setting
 
             check_setting(opt, getattr(args, opt), field="--" + opt.replace("_", "-"))
     if args.debug:
-        from gpu import guard
+        from workbench.engine.devices import enable_guard
 
-        guard.enable()
+        enable_guard()
     loaded = stability.load_sessions(paths)  # every session checked before anything renders or is written
     _open_device(args)
     md = stability.report(loaded, out, bench_md, methods=methods, size=size, frames=args.frames,
@@ -237,8 +229,8 @@ def _check_benchmarks_md(path: str) -> Path:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from workbench import session as sessions
-    from workbench.bench import DEFAULT_SESSIONS, bench, profile
+    from workbench.engine import session as sessions
+    from workbench.experiments.bench import DEFAULT_SESSIONS, bench, profile
 
     out = _check_out(args.out)
     if not 1 <= args.repeats <= 100:
@@ -253,7 +245,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print(profile(items, out, progress=not args.quiet))
         print(f"wrote {out}/profile.md and profile.csv")
         return 0
-    from workbench.distributed import client_for
+    from workbench.scale.distributed import client_for
 
     client = client_for(args.scheduler)  # None: all in this process
     if args.farm_out and client is None:
@@ -273,8 +265,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     """A recording in the GUI (stepping through its frames), or with --out headless: the same
     summary.json, frames.csv and PNGs as `run`, from the recording alone."""
-    from workbench import report
-    from workbench.recording import Recording, replay_result
+    from workbench.io import report
+    from workbench.io.recording import Recording, replay_result
 
     rec = Recording(args.recording)
     if args.frame is not None:
@@ -286,7 +278,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if args.screenshot and not args.window:
             from workbench.gui.app import WorkbenchApp
             from workbench.gui.sources import RecordingSource
-            from workbench.recording import replay_session
+            from workbench.io.recording import replay_session
 
             app = WorkbenchApp(replay_session(rec), source=RecordingSource(rec))
             app.screenshot(Path(args.screenshot), args.frame if args.frame is not None else rec.start)
@@ -314,12 +306,10 @@ def _need_display() -> None:
                              "for a headless picture)", field="DISPLAY")
 
 
-DEFAULT_SESSION = Path(__file__).resolve().parent.parent / "sessions" / "brick_pan.toml"
 
 
 def cmd_gui(args: argparse.Namespace) -> int:
-    from workbench import session as sessions
-
+    from workbench.engine import session as sessions
     if args.target is None and not DEFAULT_SESSION.exists():
         raise WorkbenchError("no session given and the shipped default is not here", file=DEFAULT_SESSION)
     s = sessions.load(args.target or DEFAULT_SESSION)
@@ -351,8 +341,7 @@ def cmd_gui(args: argparse.Namespace) -> int:
 
 
 def cmd_precompute_alpha(args: argparse.Namespace) -> int:
-    from workbench import alpha_table
-
+    from workbench.engine import alpha_table
     if not 2 <= args.size <= 1024:
         raise WorkbenchError(f"must be at least 2 and at most 1024, got {args.size}", field="--size")
     alpha_table.precompute(Path(args.out) if args.out else None, n_v=args.size, n_tau=args.size)
@@ -361,12 +350,11 @@ def cmd_precompute_alpha(args: argparse.Namespace) -> int:
 
 def cmd_figures(args: argparse.Namespace) -> int:
     """The paper's figures from our own runs: figN.png + figN.json each, into --out."""
-    from workbench import figures
-
+    from workbench.experiments import figures
     only = figures.parse_only(args.only)
-    size = _size(args.size) if args.size is not None else None
+    size = parse_size(args.size) if args.size is not None else None
     if size:
-        from workbench.render import check_size
+        from workbench.core.schema import check_size
 
         check_size(*size, field="--size")
     out = _check_out(args.out)
@@ -379,7 +367,7 @@ def cmd_figures(args: argparse.Namespace) -> int:
 
 def cmd_video(args: argparse.Namespace) -> int:
     """The labelled side-by-side grid of a session (rendered) or a recording (read back) as an MP4."""
-    from workbench.video import make_video
+    from workbench.experiments.video import make_video
 
     path, layout, frames = make_video(args.target, args.out, methods=args.methods, frames=args.frames,
                                       size=args.size, fps=args.fps, rows=args.rows, zoom=args.zoom,
@@ -396,7 +384,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="workbench", description="Amortized supersampling workbench")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="render a session or scene headless with every method and report")
-    r.add_argument("target", help="session or scene file (.toml or .json)")
+    r.add_argument("target", nargs="?",
+                   help="session or scene file (.toml or .json; default: the shipped sessions/brick_pan.toml)")
     r.add_argument("--frames", type=int)
     r.add_argument("--size", help="WxH, e.g. 512x384")
     r.add_argument("--methods", help="comma-separated keys, e.g. noaa,jittered,ss4")
@@ -534,8 +523,8 @@ def main(argv: list[str] | None = None) -> int:
         print("workbench: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:
-        if "gpu.guard" in sys.modules:  # the kernel guard (--debug): a bug, not bad input, so exit 3
-            from gpu.guard import NonFiniteOutput
+        if "workbench.gpu.guard" in sys.modules:  # the kernel guard (--debug): a bug, not bad input, so exit 3
+            from workbench.engine.devices import NonFiniteOutput
 
             if isinstance(exc, NonFiniteOutput):
                 print(f"workbench: {exc}", file=sys.stderr)
@@ -548,30 +537,20 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _load_plugins(args: argparse.Namespace) -> None:
-    """The installed packages' methods (entry points), then every --plugin file (workbench/plugins.py)."""
-    from workbench import plugins
-
+    """The installed packages' methods (entry points), then every --plugin file (workbench/engine/plugins.py)."""
+    from workbench.engine import plugins
     if plugins.entry_points():
         plugins.load_entry_points()
     args.plugin_paths = plugins.load_files(args.plugin, field="--plugin")
 
 
 def _device_failure(exc: BaseException) -> str | None:
-    """One line naming the device for an OpenCL failure (a kernel that does not build, a launch or
-    an allocation that fails at run time); None for anything else."""
-    if "gpu.context" not in sys.modules:
+    """One line naming the device for an OpenCL failure; None for anything else (or no engine loaded)."""
+    if "workbench.engine.devices" not in sys.modules and "workbench.gpu.context" not in sys.modules:
         return None
-    import pyopencl as cl
+    from workbench.engine.devices import failure_line
 
-    from gpu import context
-
-    if isinstance(exc, context.GpuError):
-        return str(exc).splitlines()[0]
-    if isinstance(exc, cl.Error):
-        ctx = context._DEFAULT
-        return str(ctx.failure(exc) if ctx is not None else context.GpuError(
-            f"OpenCL failed: {context._first_line(exc)}"))
-    return None
+    return failure_line(exc)
 
 
 if __name__ == "__main__":

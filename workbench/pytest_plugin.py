@@ -40,7 +40,7 @@ def opencl_available() -> tuple[bool, str]:
     global _AVAILABLE
     if _AVAILABLE is None:
         try:
-            from gpu.context import use_device
+            from workbench.engine.devices import use_device
 
             _AVAILABLE = (True, use_device(None).device_name)
         except Exception as exc:  # no platform, no device, a device that does not open
@@ -69,7 +69,7 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 def workbench_device() -> Any:
     """The default OpenCL context every Renderer of the test session uses."""
     _skip_without_opencl()
-    from gpu.context import use_device
+    from workbench.engine.devices import use_device
 
     return use_device(None)
 
@@ -84,7 +84,7 @@ def workbench_ground_truth() -> Any:
 @pytest.fixture(scope="session")
 def workbench_renderer(workbench_device: Any) -> Any:
     """renderer(session_or_scene, size=None): one Renderer per scene and size, kept for the session."""
-    from workbench.render import Renderer
+    from workbench.engine.render import Renderer
 
     made: dict[tuple[int, tuple[int, int]], Any] = {}
 
@@ -103,7 +103,6 @@ def workbench_renderer(workbench_device: Any) -> Any:
 def workbench_session() -> Any:
     """load(path, **settings): a session or scene file with settings over it (workbench.api.load)."""
     from workbench import api
-
     return api.load
 
 
@@ -111,7 +110,6 @@ def workbench_session() -> Any:
 def workbench_run(workbench_renderer: Any, workbench_ground_truth: Any) -> Any:
     """run(session, methods=None, **settings) -> workbench.api.Result, with the shared renderer and ground truth."""
     from workbench import api
-
     def run(session: Any, methods: Any = None, **settings: Any) -> Any:
         s = api.load(session) if not hasattr(session, "scene") else session
         if methods is not None:

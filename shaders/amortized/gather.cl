@@ -392,7 +392,7 @@ FM_INLINE void g_surface_tangents(__global const float4* fr_now, int o, float3 p
 
 // {{{ the pixel and quadrant centers from the sample (points = derived, §5.1)
 
-// DEPTH_MAX (-D, workbench/render.py): the largest half float; the buffers keep depth in half precision.
+// DEPTH_MAX (-D, workbench/engine/render.py): the largest half float; the buffers keep depth in half precision.
 
 // The point of the sample's tangent plane (through pw, unit normal nw, h = nw.(pw - eye)) on the
 // ray through px, in object space (the sample's point offset by the world->object rows `inv`),

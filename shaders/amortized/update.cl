@@ -7,7 +7,7 @@
 //        r_extra (float4 adaptive samples, §5.3), r_extra_base (int: first extra sample of the
 //        pixel, in bit order of its fail mask; -1 if none),
 //        r_alpha_slice (float n_v×n_v: alpha_tau_b(v_x, v_y) at this run's tau_b, from the
-//        64^3 table of workbench.alpha_table), r_eps_hat (float, DYNAMIC only)
+//        64^3 table of workbench.engine.alpha_table), r_eps_hat (float, DYNAMIC only)
 // writes rw_buffers plane i(t) in place (half4: eq. 12 result, a = depth_view at frame t), and
 //        the planes of buffers never written before (has_buffer bit clear) from their adaptive
 //        samples, so that start-up costs one frame of extra evaluations, not four,

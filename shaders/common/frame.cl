@@ -1,7 +1,7 @@
 // Frame records and exact reprojection (SPEC §4).
 //
 // A frame record is an array of float4 rows describing frame t (layout from
-// workbench.scene.FRAME_LAYOUT, passed as -D defines so host and device cannot drift):
+// workbench.core.scene.FRAME_LAYOUT, passed as -D defines so host and device cannot drift):
 //   FR_CAM+0..2     world->camera rows (OpenCV axes: x right, y down, z forward)
 //   FR_INTR         (fx, fy, cx, cy); screen coordinates are continuous pixels, pixel p's center at p+0.5
 //   FR_EYE          eye position (world)

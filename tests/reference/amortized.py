@@ -11,7 +11,7 @@ float64 arithmetic except where the kernels' storage precision is part of the re
 Frame records (float32 rows, FRAME_LAYOUT) describe the frames t, t−1 and τ_k; positions are
 computed from them in float64 (reference/jittered.py `screen_from_record`).
 
-One frame t with i = i(t) (shaders/amortized/{gather,residual,update}.cl, workbench/methods/amortized.py):
+One frame t with i = i(t) (shaders/amortized/{gather,residual,update}.cl, workbench/engine/methods/amortized.py):
 
   gather   r_k          footprint radius from the Jacobian of π_{τ_k} at the pixel center (eq. 15)
            b~(x_q)      reverse reprojection of the quadrant center into every buffer (eq. 14), the
@@ -60,8 +60,8 @@ import numpy as np
 
 from reference.jittered import bilinear, screen_from_record, texels
 from reference.reproject import depth_matches, in_frustum
-from workbench.alpha_table import PHI, AlphaTable
-from workbench.scene import FRAME_LAYOUT as L
+from workbench.core.scene import FRAME_LAYOUT as L
+from workbench.engine.alpha_table import PHI, AlphaTable
 
 K = 4
 DELTAS = np.array([[0, 0], [1, 0], [0, 1], [1, 1]])  # Δ of eq. 16 (SPEC §11), (x, y)
@@ -171,7 +171,7 @@ def adaptive_list(fail: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def unpack_extra(packed: np.ndarray, fail: np.ndarray, channels: int = 4) -> np.ndarray:
     """(n, K, channels) from the method's packed adaptive samples: pixel order, then k ascending over
-    the set bits of the fail mask it drew them for (workbench/methods/amortized.py)."""
+    the set bits of the fail mask it drew them for (workbench/engine/methods/amortized.py)."""
     n = len(fail)
     bits = ((np.asarray(fail, np.uint8)[:, None] >> np.arange(K, dtype=np.uint8)) & 1).astype(bool)
     pix, kk = np.nonzero(bits)
@@ -237,7 +237,8 @@ def jacobian(fr_now: np.ndarray, fr_prev: np.ndarray, obj: np.ndarray, p_obj: np
         cols = []
         for t_obj in tangents:
             c = (t_obj @ m_prev[:, :3].T) @ cam_p[:, :3].T
-            cols.append((fxp * iz * (c[:, 0] - pc[:, 0] * iz * c[:, 2]), fyp * iz * (c[:, 1] - pc[:, 1] * iz * c[:, 2])))
+            cols.append((fxp * iz * (c[:, 0] - pc[:, 0] * iz * c[:, 2]),
+                         fyp * iz * (c[:, 1] - pc[:, 1] * iz * c[:, 2])))
         (j00, j10), (j01, j11) = cols
         out[sel] = np.stack([j00, j01, j10, j11], axis=1)
     return out
@@ -256,13 +257,13 @@ def footprint_radius(jac: np.ndarray) -> np.ndarray:
 # {{{ pass "derive": the pixel and quadrant centers on the sample's tangent plane (§5.1)
 
 
-DEPTH_MAX = 65504.0  # largest half float (workbench/render.py)
+DEPTH_MAX = 65504.0  # largest half float (workbench/engine/render.py)
 
 
 def derive(p_sample: np.ndarray, n_sample: np.ndarray, fr_now: np.ndarray, phi: np.ndarray, width: int,
            height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(p_center, n_center, p_quad, n_quad) (n, 4) from the sample's surface (n, 4), as
-    shaders/amortized/derive.cl: the rays through x_c = p + ½ and x_q = x_c + φ meet the plane
+    plane_point in shaders/amortized/gather.cl: the rays through x_c = p + ½ and x_q = x_c + φ meet the plane
     through the sample's point with its (world-space, unit) normal at frame t; the object and
     the normal are the sample's, n.w the ray parameter there (= view depth, at most DEPTH_MAX).
     Where |n·d| < 1e-6 or the plane lies behind the eye the sample's point and depth stand in."""
@@ -446,7 +447,8 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
     seen = hit_c & in_frustum(sp, width, height)
     nq = np.clip(np.floor(sp[:, :2]).astype(np.int64), 0, [width - 1, height - 1])
     n_fetch = np.where(seen, np.asarray(state.n_prev, np.float64)[nq[:, 1] * width + nq[:, 0]], 0.0)
-    border = np.minimum.reduce([np.abs(sp[:, 0]), np.abs(sp[:, 1]), np.abs(width - sp[:, 0]), np.abs(height - sp[:, 1])])
+    border = np.minimum.reduce([np.abs(sp[:, 0]), np.abs(sp[:, 1]), np.abs(width - sp[:, 0]),
+                                np.abs(height - sp[:, 1])])
     frac = sp[:, :2] - np.floor(sp[:, :2])
     n_uncertain = hit_c & ((border < EPS_POS) | (np.minimum(frac, 1 - frac) < EPS_POS).any(axis=1))
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.scene import FRAME_LAYOUT as L
+from workbench.core.scene import FRAME_LAYOUT as L
 
 
 def screen_from_record(frame: np.ndarray, obj: np.ndarray, p_obj: np.ndarray) -> np.ndarray:

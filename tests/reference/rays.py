@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench.alpha_table import PHI
+from workbench.engine.alpha_table import PHI
 
 M0, M1 = 0xD2511F53, 0xCD9E8D57  # Philox4x32 multipliers (Salmon et al. 2011)
 W0, W1 = 0x9E3779B9, 0xBB67AE85  # Weyl key increments

@@ -19,7 +19,6 @@ from __future__ import annotations
 import numpy as np
 
 
-
 def _affine(m: np.ndarray, p: np.ndarray) -> np.ndarray:
     """m (3×4 or 4×4) applied to points p (N, 3)."""
     return p @ m[:3, :3].T + m[:3, 3]

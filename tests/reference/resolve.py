@@ -19,8 +19,8 @@ import numpy as np
 
 from reference.jittered import screen_from_record
 from reference.taa import catmull_rom
-from workbench.render import DEPTH_MAX
-from workbench.scene import FRAME_LAYOUT as L
+from workbench.core.scene import FRAME_LAYOUT as L
+from workbench.engine.render import DEPTH_MAX
 
 MOTION_FADE = 0.5
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from workbench.errors import WorkbenchError
+from workbench.core.errors import WorkbenchError
+from workbench.engine.session import Session
 from workbench.gui.model import WorkbenchModel, map_style, method_maps
 from workbench.gui.views import FrameViews
-from workbench.session import Session
 
 HELP = """Space      play / pause
 Right      step forward       Left   step back

@@ -8,12 +8,13 @@ knobs (e.g. taa's) appear without code here.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from PySide6 import QtCore, QtWidgets
 
-from workbench.methods import method_class
-from workbench.methods.base import Param
+from workbench.engine.methods import method_class
+from workbench.engine.methods.base import Param
 
 
 def _no_focus(w: QtWidgets.QWidget) -> QtWidgets.QWidget:

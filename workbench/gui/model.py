@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from workbench import metrics
-from workbench.methods import FrameOutput, method_class
-from workbench.run import quality_frames
-from workbench.session import Session
+from workbench.analysis import metrics
+from workbench.engine.loop import quality_frames
+from workbench.engine.methods import FrameOutput, method_class
+from workbench.engine.session import Session
 
 MAP_VIEWS = ("eval", "N", "alpha", "fail")  # the maps shown as views, for methods that output them
 MAP_RANGES = {"eval": (1, 5), "N": (0, 255), "alpha": (0, 1), "fail": (0, 15)}
@@ -41,7 +41,7 @@ def method_slots(methods: list[str]) -> list[str]:
 
 def method_maps(key: str) -> list[str]:
     """The maps of a method shown as views: the known ones (MAP_VIEWS), then a user method's own MAPS."""
-    from workbench.plugins import SOURCES
+    from workbench.engine.plugins import SOURCES
 
     maps = method_class(key)[0].MAPS
     return [m for m in MAP_VIEWS if m in maps] + ([m for m in maps if m not in MAP_VIEWS] if key in SOURCES else [])
@@ -212,7 +212,7 @@ class WorkbenchModel:
     def flip_view(self, key: str, t: int) -> tuple[np.ndarray, float] | None:
         """The ꟻLIP error map of a method's frame against its ground truth, in ꟻLIP's magma colours,
         and its mean (None while either is missing); computed once per frame and setting."""
-        from workbench.flip import flip_map, flip_rgb
+        from workbench.analysis.flip import flip_map, flip_rgb
 
         o, ref = self.outputs.get(key, {}).get(t), self.gt.get(t)
         if o is None or ref is None:
@@ -227,7 +227,7 @@ class WorkbenchModel:
     def images(self, t: int, difference: bool = False, flip: bool = False) -> dict[str, tuple[np.ndarray | None, str]]:
         """name -> (image or None while computing, label) for frame t. `difference`: each method as
         0.5 + 4 × (method − ground truth); `flip` (instead): its ꟻLIP error map against the ground truth."""
-        from workbench.gui.views import colormap_rgb, eval_map_rgb
+        from workbench.io.colormaps import colormap_rgb, eval_map_rgb
 
         ref = self.gt.get(t)
         res: dict[str, tuple[np.ndarray | None, str]] = {}

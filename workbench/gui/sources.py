@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from workbench.methods import FrameOutput, method_class
-from workbench.session import Session
+from workbench.engine.methods import FrameOutput, method_class
+from workbench.engine.session import Session
 
 
 class Scheduler:
@@ -77,37 +77,40 @@ def _drain(cmds: Any, block: bool) -> list[tuple]:
 def methods_loop(session: Session, cmds: Any, results: Any) -> None:
     """Render process: the session's methods, one (method, frame) at a time, commands read in between."""
     try:
-        from workbench.methods import make_method
-        from workbench.plugins import load_session_plugins
-        from workbench.render import Renderer
+        from workbench.engine.loop import frames
+        from workbench.engine.methods import make_method
+        from workbench.engine.plugins import load_session_plugins
+        from workbench.engine.render import Renderer
 
         load_session_plugins(session)  # a spawned process: the session's user methods are imported here again
         r = Renderer(session.scene, *session.size)
         sched = Scheduler(session.start)
         methods: dict[str, Any] = {}
         gens: dict[str, int] = {}
-        while True:
-            job = sched.next()
-            for cmd in _drain(cmds, block=job is None):
-                if cmd[0] == "stop":
-                    return
-                if cmd[0] == "target":
-                    sched.target = cmd[1]
-                elif cmd[0] == "method":
-                    _, key, params, gen = cmd
-                    methods[key] = make_method(key, r, params, seed=session.seed)
-                    gens[key] = gen
-                    sched.add(key)
-                elif cmd[0] == "drop":
-                    methods.pop(cmd[1], None)
-                    sched.done.pop(cmd[1], None)
-            job = sched.next()
-            if job is None:
-                continue
-            key, t = job
-            out = methods[key].render(t)
-            sched.done[key].add(t)
-            results.put(("frame", gens[key], key, t, out))
+
+        def jobs():  # (method, frame) as the scheduler picks them, commands read in between
+            while True:
+                job = sched.next()
+                for cmd in _drain(cmds, block=job is None):
+                    if cmd[0] == "stop":
+                        return
+                    if cmd[0] == "target":
+                        sched.target = cmd[1]
+                    elif cmd[0] == "method":
+                        _, key, params, gen = cmd
+                        methods[key] = make_method(key, r, params, seed=session.seed)
+                        gens[key] = gen
+                        sched.add(key)
+                    elif cmd[0] == "drop":
+                        methods.pop(cmd[1], None)
+                        sched.done.pop(cmd[1], None)
+                job = sched.next()
+                if job is not None:
+                    yield job
+
+        for done in frames(methods, jobs()):  # the engine's frame loop (workbench/engine/loop.py)
+            sched.done[done.label].add(done.frame)
+            results.put(("frame", gens[done.label], done.label, done.frame, done.out))
     except Exception:  # reported to the UI, which shows it; the process then ends
         results.put(("error", "render process: " + traceback.format_exc(limit=4)))
 
@@ -115,8 +118,8 @@ def methods_loop(session: Session, cmds: Any, results: Any) -> None:
 def groundtruth_loop(session: Session, frames: list[int], cmds: Any, results: Any) -> None:
     """Ground-truth process: the quality frames from the wanted frame on, then the ones before it."""
     try:
-        from workbench.groundtruth import GroundTruth
-        from workbench.render import Renderer
+        from workbench.engine.groundtruth import GroundTruth
+        from workbench.engine.render import Renderer
 
         gt = GroundTruth(Renderer(session.scene, *session.size), samples=session.gt_samples, seed=session.seed)
         left, focus, shown, done = sorted(frames), session.start, None, set()
@@ -203,8 +206,8 @@ class LocalSource:
     """Everything rendered in this process when polled (headless screenshots and tests)."""
 
     def __init__(self, session: Session, gt_frames: list[int]) -> None:
-        from workbench.groundtruth import GroundTruth
-        from workbench.render import Renderer
+        from workbench.engine.groundtruth import GroundTruth
+        from workbench.engine.render import Renderer
 
         self.session = session
         self.r = Renderer(session.scene, *session.size)
@@ -220,7 +223,7 @@ class LocalSource:
         self.sched.target = t
 
     def set_method(self, key: str, params: dict[str, Any], gen: int) -> None:
-        from workbench.methods import make_method
+        from workbench.engine.methods import make_method
 
         self.methods[key] = make_method(key, self.r, params, seed=self.session.seed)
         self.gens[key] = gen

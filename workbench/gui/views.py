@@ -11,34 +11,29 @@ all views, so the close-ups always compare the same pixels. Map views get a scal
 from __future__ import annotations
 
 import numpy as np
+import vtkmodules.vtkInteractionStyle  # noqa: F401  (registers the default interactor style)
+import vtkmodules.vtkRenderingFreeType  # noqa: F401  (text rendering)
+import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (the OpenGL back end: EGL offscreen, X under Xvfb)
 from vtkmodules.util.numpy_support import numpy_to_vtk
 from vtkmodules.vtkCommonCore import vtkLookupTable, vtkPoints
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkImageData, vtkPolyData
 from vtkmodules.vtkRenderingAnnotation import vtkScalarBarActor
-from vtkmodules.vtkRenderingCore import (vtkActor, vtkActor2D, vtkCoordinate, vtkImageActor, vtkPolyDataMapper,
-                                         vtkPolyDataMapper2D, vtkRenderer, vtkRenderWindow, vtkTextActor)
+from vtkmodules.vtkRenderingCore import (
+    vtkActor,
+    vtkActor2D,
+    vtkCoordinate,
+    vtkImageActor,
+    vtkPolyDataMapper,
+    vtkPolyDataMapper2D,
+    vtkRenderer,
+    vtkRenderWindow,
+    vtkTextActor,
+)
 
-import vtkmodules.vtkInteractionStyle  # noqa: F401  (registers the default interactor style)
-import vtkmodules.vtkRenderingFreeType  # noqa: F401  (text rendering)
-import vtkmodules.vtkRenderingOpenGL2  # noqa: F401  (the OpenGL back end: EGL offscreen, X under Xvfb)
+from workbench.io.colormaps import colormap_rgb, eval_map_rgb  # noqa: E402
 
 LABEL_PX = 18  # height of the label strip above each image
 INSET = 0.45  # the zoom inset's share of a view's width and height
-
-
-def eval_map_rgb(evals: np.ndarray) -> np.ndarray:
-    """Fig. 9a colours: white for one evaluation, deeper reds for 2..5."""
-    e = np.clip(evals, 1, 5)
-    shade = (e - 1) / 4.0  # 0 for one evaluation, 1 for five
-    return np.stack([np.ones_like(shade), 1 - 0.85 * shade, 1 - 0.85 * shade], axis=-1).astype(np.float32)
-
-
-def colormap_rgb(values: np.ndarray, vmin: float, vmax: float, name: str = "viridis") -> np.ndarray:
-    import matplotlib
-
-    cmap = matplotlib.colormaps[name]
-    x = np.clip((values - vmin) / max(vmax - vmin, 1e-12), 0, 1)
-    return cmap(x)[..., :3].astype(np.float32)
 
 
 def lookup_table(vmin: float, vmax: float, name: str) -> vtkLookupTable:
@@ -294,7 +289,7 @@ class FrameViews:
         writer.SetFileName(tmp)
         writer.SetInputConnection(grab.GetOutputPort())
         writer.Write()
-        from workbench.report import file_mode
+        from workbench.core.files import file_mode
 
         os.chmod(tmp, file_mode())
         os.replace(tmp, p)

@@ -23,11 +23,11 @@ from vtkmodules.qt.QVTKRenderWindowInteractor import QVTKRenderWindowInteractor 
 from vtkmodules.vtkInteractionStyle import vtkInteractorStyleUser  # noqa: E402
 from vtkmodules.vtkRenderingCore import vtkRenderWindow  # noqa: E402
 
-from workbench.errors import WorkbenchError  # noqa: E402
+from workbench.core.errors import WorkbenchError  # noqa: E402
+from workbench.engine.session import Session  # noqa: E402
 from workbench.gui.app import HELP, make_views  # noqa: E402
 from workbench.gui.controls import ParamPanel, Transport  # noqa: E402
 from workbench.gui.model import WorkbenchModel  # noqa: E402
-from workbench.session import Session  # noqa: E402
 
 POLL_MS = 30
 PLAY_MS = 100  # at most 10 frames per second while playing, fewer when rendering is slower
@@ -55,8 +55,8 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
     def __init__(self, session: Session, source: Any = None, title: str | None = None,
                  stratified_choices: list[int] | None = None, replay: bool = False) -> None:
         super().__init__()
+        from workbench.engine.loop import quality_frames
         from workbench.gui.sources import RenderProcesses
-        from workbench.run import quality_frames
 
         self.replay = replay
         self.session = session
@@ -239,10 +239,9 @@ class WorkbenchWindow(QtWidgets.QMainWindow):
         if path:
             self.open_path(Path(path))
 
-    def open_path(self, path: Path) -> "WorkbenchWindow | None":
+    def open_path(self, path: Path) -> WorkbenchWindow | None:
         """Open another session or scene in a new window (this one closes); errors stay in this one."""
-        from workbench import session as sessions
-
+        from workbench.engine import session as sessions
         try:
             s = sessions.load(path)
         except WorkbenchError as exc:
@@ -490,7 +489,7 @@ def measure_fps(session: Session, frames: int) -> str:
 def run_replay_window(recording: Any, screenshot: Path | None = None, frame: int | None = None) -> int:
     """`workbench replay RECORDING`: the recorded frames in the same window; nothing re-rendered."""
     from workbench.gui.sources import RecordingSource
-    from workbench.recording import replay_session
+    from workbench.io.recording import replay_session
 
     qt_app()  # before any widget
     ss = sorted(int(k[2:]) for k in recording.methods if k.startswith("ss") and k[2:].isdigit())

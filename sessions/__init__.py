@@ -1,0 +1,1 @@
+"""The shipped sessions and their scenes, package data (workbench.sessions): found with importlib.resources."""

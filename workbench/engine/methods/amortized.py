@@ -1,0 +1,300 @@
+"""`amortized`: amortized supersampling, complete (Yang et al. 2009, §4–§6; SPEC §6.4).
+
+Per frame t (i = i(t) from the irregular sequence of §5.2, or round-robin):
+
+1. one ray per pixel, at the jittered sample position x_q + g_t (x_q = x_c + φ_i the quadrant
+   center, x_c the pixel center, g Gaussian, σ = 0.2575, drawn on the device with the rays: pass
+   "rays", shaders/rays.cl), shaded (step 1). Pass "gather" puts
+   x_c and x_q on the sample's tangent plane, as the paper offsets the rasterizer's interpolated
+   reprojection coordinates (§5.1, eq. 14). `points = cast` casts two more rays per pixel at x_c
+   and x_q instead (exact at silhouettes, 3 rays per pixel);
+2. pass "gather" (shaders/amortized/gather.cl): reverse reprojection of x_q and x_c into each of
+   the K = 4 subpixel buffers at the frame τ_k it was last written (eq. 14), tent weights with the
+   Jacobian footprint r_k (eq. 13, 15, 17) as one bilinear fetch per buffer (eq. 18, 19), depth and
+   frustum tests, the failure mask, the fractional velocity and N_{t-1}[π_{t-1}(p)];
+3. adaptive evaluation (§5.3): one more shader evaluation at x_c + φ_k + g for every buffer k that
+   failed in step 3 (1 to 5 evaluations per pixel: the eval map), listed by pass "adaptive"
+   (shaders/amortized/adaptive.cl);
+4. pass "residual" (§6, only when the scene's shading changes over time): e_min and its 7×7 box;
+5. pass "update": α = min(1, K·max(1/(N+1), α_τb(v), α_τε)) (eq. 21, 26, 27), the blend into
+   b_i (eq. 12), the output (eq. 20) and N (eq. 8).
+
+Changing shading (`shading`). Where a light or the view-dependent shading changes over time the
+default is `relight`: the buffers amortize the static layer (albedo, the bumped object-space
+normal, ks; shaders/shade.cl STATIC_OUT) instead of the lit colour, eq. 12 as for colours, and
+step 3 lights each buffer's reconstruction at frame t (gather.cl relight8, with Toksvig's lobe for
+the shortened mean normal) before the sum of eq. 20. The static layer does not change, so α
+follows eq. 21 alone, there is no lag and no residual, and a light switched on is seen in the
+frame it happens. `paper` keeps the paper's colour buffers with the residual bound of §6 (eq.
+22-27), as Figs. 10 and 12 show it; static scenes use the colour buffers either way (`auto`).
+docs/dynamic-shading.md has the measurements.
+
+Silhouettes (`edges`, beyond the paper). Where a buffer fails to reproject (silhouettes,
+disocclusion) the output has only the frame's own 1-5 samples, and edges flicker like 2×2
+supersampling (§8 leaves silhouettes to future work). `edges = resolve` (`auto`, the default:
+wherever the scene has silhouettes) adds pass
+"resolve" (shaders/amortized/resolve.cl): next to a failed buffer, a Catmull-Rom history of the
+output, clipped to the 3×3 box of this frame's outputs and kept only where its depth lies within
+the neighbourhood's, is blended in with weight 1 - β (less as the edge moves); elsewhere the output
+is untouched. The history is 8 B/px more state. `edges = off` is the paper's output.
+
+State at the paper's precision (§7): 4 half-float RGBA buffers (colour + view depth) = 32 B/px,
+N in two 8-bit ping-pong buffers = 2 B/px, and, only for dynamic shading with `shading = paper`,
+the 4 residuals in one signed 8-bit RGBA buffer = 4 B/px. Relit: 8 half-float RGBA planes
+(albedo + depth, normal + ks) = 64 B/px, and N: 66 B/px. The edge history adds 8 B/px (a half4).
+
+| parameter  | default     | meaning                                                           |
+|------------|-------------|-------------------------------------------------------------------|
+| tau_b      | 0.2         | blur threshold on σ² + μ² of the sample distribution, px² (§5.2)  |
+| tau_e      | 0.02        | residual threshold (§6.2), in colour units                        |
+| order      | irregular   | update sequence: `irregular` (§5.2) or `round_robin`              |
+| shading    | auto        | `relight` (static layer amortized, lit every frame), `paper`      |
+|            |             | (colour buffers, §6 residual); `auto`: relight if shading changes |
+| residual   | auto        | `paper` only: `auto`: only if shading changes (§6); `on` / `off`  |
+| adaptive   | on          | adaptive evaluation on failed reprojection (§5.3): `on` / `off`   |
+| edges      | auto        | `resolve`: clipped output history next to failed buffers; `off`;  |
+|            |             | `auto`: resolve where the scene has silhouettes                   |
+| beta       | 0.25        | weight of the frame's output where the edge history is used       |
+| depth_tol  | 0.01        | relative depth tolerance of the reprojection test                 |
+| points     | derived     | surfaces at x_c, x_q: `derived` (tangent plane) or `cast` (rays)   |
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from workbench.engine import rng
+from workbench.engine.alpha_table import PHI, SIGMA_JITTER, update_index
+from workbench.engine.alpha_table import load as load_alpha_table
+from workbench.engine.methods.base import Method, Param
+
+K = 4
+
+
+class AmortizedSupersampling(Method):
+    key = "amortized"
+    MAPS = ("eval", "N", "alpha", "fail", "residual")
+    PARAMS = {
+        "tau_b": Param(0.2, "blur threshold on sigma^2 + mu^2 (px^2), §5.2", lo=0.0, hi=10.0),
+        "tau_e": Param(0.02, "residual threshold, §6.2", lo=0.0, hi=1.0),
+        "order": Param("irregular", "update sequence", choices=("irregular", "round_robin")),
+        "shading": Param("auto", "changing shading: relight the amortized static layer every frame, or the "
+                                 "paper's colour buffers with the residual (§6); auto: relight where shading "
+                                 "changes; native: the static layer amortized, lit with the frame's own sample "
+                                 "(§6's alternative)", choices=("auto", "relight", "native", "paper")),
+        "residual": Param("auto", "residual buffers (§6), with shading = paper", choices=("auto", "on", "off")),
+        "adaptive": Param("on", "adaptive evaluation (§5.3)", choices=("on", "off")),
+        "edges": Param("auto", "where buffers fail (silhouettes): accumulate a clipped history of the output "
+                               "(resolve) or show the frame's own samples (off, the paper); auto: resolve where the "
+                               "scene has silhouettes", choices=("auto", "resolve", "off")),
+        "beta": Param(0.25, "weight of the frame's output where the edge history is used", lo=0.0, hi=1.0),
+        "depth_tol": Param(0.01, "relative depth tolerance", lo=0.0, hi=1.0),
+        "points": Param("derived", "surfaces at x_c, x_q: sample's tangent plane (1 ray/px) or cast (3)",
+                        choices=("derived", "cast")),
+    }
+
+    _table = None
+    _silhouettes: bool | None = None
+
+    @property
+    def relight(self) -> bool:
+        """The static layer is amortized and lit every frame (no lag: §6's first option, with the
+        lighting applied to each buffer's reconstruction, not at native resolution)."""
+        mode = self.params["shading"]
+        return self.r.scene.dynamic_shading if mode == "auto" else mode in ("relight", "native")
+
+    @property
+    def native(self) -> bool:
+        """§6's alternative: only the albedo is amortized; the dynamic layer (lighting, with the
+        sample's own bumped normal and ks) is evaluated at native resolution every frame."""
+        return self.params["shading"] == "native"
+
+    @property
+    def resolve(self) -> bool:
+        """Pass "resolve" runs (the edge history): asked for, or (auto) the scene has silhouettes:
+        more than one object, or background in view at its first frame. A wall that fills the view
+        has none, and keeps the paper's 34 B/px."""
+        mode = self.params["edges"]
+        if mode != "auto":
+            return mode == "resolve"
+        if self._silhouettes is None:
+            sc = self.r.scene
+            self._silhouettes = len(sc.objects) > 1 or bool(
+                (self.r.cast(0, self.r.pixel_centers()).p_obj.get()[:, 3] < 0).any())
+            self.r.take_counts()
+        return self._silhouettes
+
+    @property
+    def dynamic(self) -> bool:
+        """The paper's residual buffers (§6) are kept."""
+        if self.relight:
+            return False
+        mode = self.params["residual"]
+        return self.r.scene.dynamic_shading if mode == "auto" else mode == "on"
+
+    def reset(self) -> None:
+        g, n = self.r.gpu, self.r.width * self.r.height
+        # b_0..b_3 planes: rgb + depth_view; relit: albedo + depth_view, then 4 planes of normal + ks
+        self.buffers = g.zeros(((2 * K if self.relight and not self.native else K) * n * 4,), np.float16)
+        self.n_buf = [g.zeros((n,), np.uint8), g.zeros((n,), np.uint8)]  # N ping-pong
+        self.static = g.zeros((2 * n, 4) if self.relight else (1, 4), np.float32)  # the sample's static layer
+        self.b_tilde2 = g.zeros((n, 4) if self.relight else (1, 4), np.float32)  # b~'s normal + ks
+        self.ring = g.zeros((n, 4), np.int8) if self.dynamic else g.zeros((1, 4), np.int8)
+        self.eps_hat = g.zeros((n,), np.float32) if self.dynamic else g.zeros((1,), np.float32)
+        # Per-frame scratch (not state: nothing in it survives to the next frame).
+        self.b_tilde = g.empty((n, 4), np.float32)
+        self.f_tilde = g.empty((n, 4), np.float32)
+        self.aux = g.empty((n, 4), np.float32)
+        self.fail = g.empty((n,), np.uint8)
+        self.color = g.empty((n, 3), np.float32)  # packed rgb: FrameOutput.color as read
+        resolve = self.resolve
+        self.history = [g.zeros((n * 4 if resolve else 4,), np.float16) for _ in range(2)]  # edge history ping-pong
+        self.resolved = g.empty((n, 3) if resolve else (1, 3), np.float32)
+        self.alpha = g.empty((n,), np.float32)
+        self.evals = g.empty((n,), np.uint8)
+        self.e_min = g.empty((n,) if self.dynamic else (1,), np.int8)  # residual scratch (eq. 24)
+        self.row_count = g.empty((self.r.height,), np.int32)  # adaptive scratch: extra samples per row,
+        self.extra_base = g.empty((n,), np.int32)  # each pixel's first, -1 if none,
+        self.items = g.empty((K * n,), np.int32)  # and each one's pixel·4 + k
+        self.no_extra = g.empty((n,), np.int32)
+        self.no_extra.fill(-1)  # adaptive = off
+        self.tau: list[int | None] = [None] * K  # frame each buffer was last written
+        self.last_t: int | None = None
+        self._slice_key = None
+
+    def state_bytes(self) -> int:
+        n = self.r.width * self.r.height
+        resolve = 8 * n if self.resolve else 0  # the edge history (half4; the pong is scratch)
+        return int(self.buffers.nbytes) + 2 * n + (4 * n if self.dynamic else 0) + resolve
+
+    def alpha_slice(self) -> tuple[np.ndarray, int]:
+        """α_τb(v_x, v_y) on the table's v grid at this run's τ_b (bilinear in the kernel)."""
+        if AmortizedSupersampling._table is None:
+            AmortizedSupersampling._table = load_alpha_table()
+        table = AmortizedSupersampling._table
+        if self._slice_key != self.params["tau_b"]:
+            vy, vx = np.meshgrid(table.vy, table.vx, indexing="ij")
+            sl = table.lookup(vx, vy, np.full_like(vx, self.params["tau_b"]))
+            self._slice = self.r.gpu.to_device(np.ascontiguousarray(sl, np.float32))
+            self._slice_key = self.params["tau_b"]
+        return self._slice, len(table.vx)
+
+    def _defines(self) -> dict[str, object]:
+        d = dict(self.r.defines)
+        d["FRAME_STRIDE"] = d["FR_OBJ"] + d["FR_OBJ_STRIDE"] * len(self.r.scene.objects)
+        if self.dynamic:
+            d["DYNAMIC"] = 1
+        if self.params["points"] == "derived":
+            d["DERIVED"] = 1
+        if self.relight:
+            d["RELIGHT"] = 1
+        if self.native:
+            d["NATIVE"] = 1
+        return d
+
+    def _render(self, t: int):
+        r, g = self.r, self.r.gpu
+        h, w = r.height, r.width
+        i = update_index(t, self.params["order"])
+        # Step 1: the jitter g is drawn on the device with the rays (pass "rays", shaders/rays.cl).
+        surf_s, sample = r.sample_jittered(t, rng.philox_key(self.seed, "amortized"), SIGMA_JITTER, quad=i,
+                                           static=self.static if self.relight else None)
+        if self.params["points"] == "cast":
+            centers = r.pixel_centers()
+            surf_c, surf_q = r.cast(t, centers), r.cast(t, centers + PHI[i].astype(np.float32))
+        else:  # "gather" derives both from the sample's surface (DERIVED); r_p_quad is unused
+            surf_c = surf_q = surf_s
+
+        have = self.last_t is not None
+        rec = [r.scene.frame_record(t, w, h), r.scene.frame_record(self.last_t if have else t, w, h)]
+        rec += [r.scene.frame_record(tk if tk is not None else t, w, h) for tk in self.tau]
+        frames = g.upload(np.concatenate(rec))
+        lanes = g.upload(self._lanes([tk if tk is not None else t for tk in self.tau]))
+        has_buffer = sum(1 << k for k in range(K) if self.tau[k] is not None)
+        defines = self._defines()
+        n_prev, n_next = self.n_buf
+        if not have:
+            n_prev.fill(0)
+
+        k_gather = g.kernel("amortized/gather.cl", "gather", defines)
+        g.run("gather", k_gather, (-(-w // 8), h), surf_c.p_obj, surf_c.n_obj, surf_q.p_obj, surf_q.n_obj, sample,
+              frames, lanes, self.buffers, n_prev, np.int32(w), np.int32(h), np.int32(i),
+              np.float32(self.params["depth_tol"]), np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail,
+              self.aux, self.ring, np.int32(t % K), r.d_shininess, self.b_tilde2, self.static)
+
+        # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
+        extra, extra_base, extra_static = self._adaptive_samples(t)
+
+        if self.dynamic:
+            g.run_1d("residual", g.kernel("amortized/residual.cl", "residual_min"), w * h, self.ring, self.e_min)
+            g.run("residual", g.kernel("amortized/residual.cl", "residual"), (w, h), self.e_min, np.int32(w),
+                  np.int32(h), self.eps_hat)
+        sl, n_v = self.alpha_slice()
+        k_update = g.kernel("amortized/update.cl", "update", defines)
+        g.run("update", k_update, (-(-w // 8), h), sample, self.b_tilde, self.f_tilde, self.fail, self.aux,
+              extra, extra_base, sl, np.int32(n_v), self.eps_hat, np.float32(self.params["tau_e"]), np.int32(w),
+              np.int32(h), np.int32(i), np.int32(has_buffer), self.buffers, n_next, self.color, self.alpha, self.evals,
+              self.static, self.b_tilde2, extra_static)
+        color = self.color
+        self.surface = surf_s  # the frame's sample surface (what "resolve" read; kept for tests and tools)
+        if self.resolve:
+            g.run("resolve", g.kernel("amortized/resolve.cl", "resolve", defines), (w, h), self.color, self.fail,
+                  surf_s.p_obj, surf_s.n_obj, frames, r.frame(self.last_t if have else t), self.history[0],
+                  np.int32(w), np.int32(h), np.int32(have), np.float32(self.params["beta"]),
+                  np.float32(self.params["depth_tol"]), self.history[1],
+                  self.resolved, local_size=None)
+            self.history.reverse()
+            color = self.resolved
+        self.n_buf.reverse()
+        self.tau[i] = t
+        if self.params["adaptive"] == "on":
+            # Buffers never written were filled from this frame's adaptive samples ("update").
+            self.tau = [t if tk is None else tk for tk in self.tau]
+        self.last_t = t
+
+        evals = self.evals.get().reshape(h, w).astype(np.float32)
+        maps = {
+            "eval": evals,
+            "N": n_next.get().reshape(h, w).astype(np.float32),
+            "alpha": self.alpha.get().reshape(h, w),
+            "fail": self.fail.get().reshape(h, w),
+        }
+        if self.dynamic:
+            maps["residual"] = self.eps_hat.get().reshape(h, w)
+        return self._rgb(color), evals, maps
+
+    def _lanes(self, taus: list[int]) -> np.ndarray:
+        """The four buffers' frames as float4 lanes (see gather.cl): intrinsics, then per object
+        the 3×4 object->camera map of frame τ_k, entry by entry."""
+        sc, w, h = self.r.scene, self.r.width, self.r.height
+        kmat = sc.intrinsics(w, h)
+        out = np.zeros((4 + 12 * len(sc.objects), 4), np.float64)
+        out[0:4] = np.array([kmat[0, 0], kmat[1, 1], kmat[0, 2], kmat[1, 2]])[:, None]
+        for k, tk in enumerate(taus):
+            w2c, _ = sc.view(tk)
+            for o in range(len(sc.objects)):
+                c = w2c @ sc.object_to_world(o, tk)  # 3×4
+                out[4 + 12 * o : 16 + 12 * o, k] = c.reshape(-1)
+        return out.astype(np.float32)
+
+    def _adaptive_samples(self, t: int):
+        """§5.3's extra samples: pass "adaptive" lists them (one ray per failed buffer of each
+        pixel), the host reads only the row counts, and pass "rays" casts them."""
+        r, g = self.r, self.r.gpu
+        w, h = r.width, r.height
+        none = g.zeros((1, 4), np.float32)
+        if self.params["adaptive"] != "on":
+            return none, self.no_extra, none
+        g.run_1d("adaptive", g.kernel("amortized/adaptive.cl", "adaptive_count"), h, self.fail, np.int32(w),
+                 self.row_count)
+        counts = self.row_count.get()
+        starts = np.cumsum(counts) - counts
+        total = int(counts.sum())
+        g.run_1d("adaptive", g.kernel("amortized/adaptive.cl", "adaptive_compact"), h, self.fail,
+                 g.upload(starts.astype(np.int32)), np.int32(w), self.extra_base, self.items)
+        if total == 0:
+            return none, self.extra_base, none
+        static = g.empty((2 * total, 4), np.float32) if self.relight else None
+        _, extra = r.sample_jittered(t, rng.philox_key(self.seed, "amortized-extra"), SIGMA_JITTER,
+                                     items=self.items[:total], static=static)
+        return extra, self.extra_base, static if static is not None else none

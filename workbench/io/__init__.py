@@ -1,0 +1,1 @@
+"""io: what a run writes and reads back: reports, charts, zarr recordings."""

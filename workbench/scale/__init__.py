@@ -1,0 +1,1 @@
+"""scale: Dask. Ground truth and method settings farmed out to a cluster."""
