@@ -42,6 +42,7 @@ class KernelArg:
     base: str  # element scalar type: float, half, uchar, ...
     lanes: int  # 1 for float, 4 for float4
     written: bool  # a non-const __global pointer
+    pointer: bool = False  # a pointer (a buffer); else a value of type base/lanes
 
 
 def enable(on: bool = True) -> None:
@@ -84,11 +85,12 @@ def parse_signature(source: str, kernel_name: str) -> list[KernelArg]:
         tm = _TYPE.match(types[0]) if types else None
         base, lanes = (tm.group("base"), int(tm.group("lanes") or 1)) if tm else ("?", 1)
         const = "const" in words[: words.index("*")] if pointer else True
-        out.append(KernelArg(i, name, base, lanes, pointer and is_global and not const))
+        out.append(KernelArg(i, name, base, lanes, pointer and is_global and not const, pointer))
     return out
 
 
-def _signature(kernel: cl.Kernel) -> list[KernelArg]:
+def signature(kernel: cl.Kernel) -> list[KernelArg]:
+    """The kernel's arguments, parsed once per program from its source."""
     prg = kernel.program
     key = (prg.int_ptr, kernel.function_name)
     sig = _SIGNATURES.get(key)
@@ -104,7 +106,7 @@ def _signature(kernel: cl.Kernel) -> list[KernelArg]:
 def check(queue: cl.CommandQueue, pass_name: str, kernel: cl.Kernel, args: tuple[Any, ...],
           source_name: str | None = None) -> None:
     """Raise NonFiniteOutput if the launch just queued wrote NaN or Inf to any float buffer."""
-    sig = _signature(kernel)
+    sig = signature(kernel)
     for a in sig:
         if not a.written or a.base not in _FLOAT_TYPES or a.index >= len(args):
             continue

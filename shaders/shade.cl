@@ -5,7 +5,7 @@
 // writes rw_color (float4: rgb, w = depth_view; background colour and depth 0 on a miss)
 // Static layer: material_static_x8() (albedo, bump); dynamic layer: lighting_x8() at frame t.
 // STATIC_OUT (amortized supersampling's shading = relight / static, §6 intro): also writes
-// rw_static, two float4 per sample: [2i] albedo rgb, depth_view; [2i + 1] the bumped
+// rw_static (an unused dummy otherwise), two float4 per sample: [2i] albedo rgb, depth_view; [2i + 1] the bumped
 // object-space normal (unit, not flipped to the camera's side), ks. Zero on a miss.
 //
 // Eight samples per work-item through the explicit 8-lane forms of shaders/materials.cl: on
@@ -21,9 +21,7 @@
 __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_obj,
                     __global const float4* r_frame, __global const int* r_material,
                     __global const float* r_params, __global float4* rw_color,
-#ifdef STATIC_OUT
-                    __global float4* rw_static,
-#endif
+                    __global float4* rw_static,  // written only with STATIC_OUT (else a dummy)
                     int n) {
     int base = get_global_id(0) * LANES;
     if (base >= n) return;  // launches are padded to a fixed local size (see gpu/context.py run_1d)

@@ -203,8 +203,8 @@ def test_plain_shade_rate(gpu, brick_pan):
         out = g.empty((surf.n, 4), np.float32)
         items = -(-surf.n // 8)  # 8 samples per work-item
         padded = -(-items // local) * local
-        g.run("shade", r.k_shade, (padded,), surf.p_obj, surf.n_obj, r.frame(0), r.d_material, r.d_params, out,
-              np.int32(surf.n), local_size=(local,))
+        r.shade_pass((padded,), local_size=(local,), r_p_obj=surf.p_obj, r_n_obj=surf.n_obj, r_frame=r.frame(0),
+                     r_material=r.d_material, r_params=r.d_params, rw_color=out, rw_static=r.no_static, n=surf.n)
         np.testing.assert_array_equal(out.get(), want)
     g.take_timings()
 

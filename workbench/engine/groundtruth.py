@@ -25,6 +25,7 @@ from workbench.engine import rng
 from workbench.engine.render import Renderer
 from workbench.gpu import context as gpu_context
 from workbench.gpu.context import SHADER_DIR
+from workbench.gpu.launch import Pass
 
 SIGMA_GT = 0.4737
 SAMPLES_GT = 256
@@ -130,14 +131,14 @@ class GroundTruth:
         h, w = r.height, r.width
         centers = r.pixel_centers()[:, :, None, :]
         acc = g.zeros((h * w, 4), np.float32)
-        k = g.kernel("accumulate.cl", "accumulate")
+        accumulate = Pass(g, "accumulate.cl", "accumulate", name="groundtruth")
         done = 0
         batch = 0
         while done < self.samples:
             n = min(BATCH, self.samples - done)
             off = rng.gaussian(self.seed, "groundtruth", t * 4096 + batch, (h, w, n, 2), self.sigma)
             _, samples = r.sample(t, centers + off)
-            g.run_1d("groundtruth", k, h * w, samples, np.int32(n), np.float32(1.0 / self.samples), acc)
+            accumulate.over(h * w, r_samples=samples, samples_per_pixel=n, weight=1.0 / self.samples, rw_sum=acc)
             done += n
             batch += 1
         r.take_counts()

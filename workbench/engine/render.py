@@ -25,6 +25,7 @@ from workbench.core.scene import FRAME_LAYOUT, Scene
 from workbench.core.schema import check_size
 from workbench.gpu import guard
 from workbench.gpu.context import GpuContext, GpuError, default_context
+from workbench.gpu.launch import Pass
 
 # depth_view is kept in half-float history buffers (§7): beyond the largest half it would be Inf.
 # Farther hits store this depth, so their reprojection depth test fails and they are re-shaded.
@@ -72,19 +73,20 @@ class Renderer:
         self.d_material = g.to_device(np.asarray([o.info.id for o in scene.objects], np.int32))
         self.d_params = g.to_device(np.concatenate([o.params for o in scene.objects]).astype(np.float32))
         self.d_shininess = g.to_device(np.asarray([o.info.shininess for o in scene.objects], np.float32))
-        self.k_surface = g.kernel("surface.cl", "surface", self.defines)
+        self.surface_pass = Pass(g, "surface.cl", "surface", self.defines)
         try:
             if scene.user_shaders:
                 with user_shaders.compiler_output():
-                    self.k_shade = g.kernel("shade.cl", "shade", self.defines)
+                    self.shade_pass = Pass(g, "shade.cl", "shade", self.defines)
             else:
-                self.k_shade = g.kernel("shade.cl", "shade", self.defines)
+                self.shade_pass = Pass(g, "shade.cl", "shade", self.defines)
         except GpuError as exc:  # a user shader that does not build: one line naming its file and line
             bad = user_shaders.build_failure(exc.log, scene.user_shaders, g.info.spec)
             if bad is None:
                 raise
             raise bad from None
-        self.k_rays = g.kernel("rays.cl", "rays", self.defines)
+        self.rays_pass = Pass(g, "rays.cl", "rays", self.defines)
+        self.no_static = g.zeros((1, 4), np.float32)  # rw_static of a shade launch without STATIC_OUT (never written)
         self._no_items = g.zeros((1,), np.int32)  # r_items of a frame-mode "rays" launch (never read)
         self._ray_store: np.ndarray | None = None
         self._ray_buffer: cl.Buffer | None = None  # USE_HOST_PTR over the whole _ray_store, made with it
@@ -186,9 +188,10 @@ class Renderer:
         # The kernel writes the first n rays; mapping them (no copy on a CPU device) is what makes
         # its writes visible to the host by the OpenCL rules, and the map is released before the
         # next frame's kernel writes the buffer again.
-        ev = g.run_1d("rays", self.k_rays, n, self.frame(t), items if items is not None else self._no_items,
-                      np.int32(-1 if quad is None else quad), np.int32(self.width), np.uint32(key[0]),
-                      np.uint32(key[1]), np.uint32(t & 0xFFFFFFFF), np.float32(sigma), buf, per_item=8)
+        ev = self.rays_pass.over(n, per_item=8, r_frame=self.frame(t),
+                                 r_items=items if items is not None else self._no_items,
+                                 quad=-1 if quad is None else quad, width=self.width, key0=key[0], key1=key[1],
+                                 t=t & 0xFFFFFFFF, sigma=sigma, rw_rays=buf)
         rays, _ = cl.enqueue_map_buffer(g.queue, buf, cl.map_flags.READ, 0, (n, 6), np.float32, wait_for=[ev],
                                         is_blocking=True)
         try:
@@ -217,8 +220,11 @@ class Renderer:
         # buffer is the host memory itself. That memory must outlive the queued kernel, whoever
         # drops the Surface: it is held with the kernel's event until the event completes.
         inputs = [cl.Buffer(g.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=a) for a in hits]
-        ev = g.run_1d("surface", self.k_surface, n, *inputs, self.d_vertices, self.d_normals, self.d_triangles,
-                      self.d_tri_offset, p_obj, n_obj)
+        geometry_id, primitive_id, uv, t_hit = inputs
+        ev = self.surface_pass.over(n, r_geometry_id=geometry_id, r_primitive_id=primitive_id, r_uv=uv,
+                                    r_t_hit=t_hit, r_vertices=self.d_vertices, r_normals=self.d_normals,
+                                    r_triangles=self.d_triangles, r_tri_offset=self.d_tri_offset, rw_p_obj=p_obj,
+                                    rw_n_obj=n_obj)
         done = cl.command_execution_status.COMPLETE
         self._in_flight = [(e, k) for e, k in self._in_flight if e.command_execution_status != done]
         self._in_flight.append((ev, (hit, hits, inputs)))
@@ -233,13 +239,11 @@ class Renderer:
         if out is None:
             out = g.empty((surf.n, 4), np.float32)
         try:
-            if static is None:
-                g.run_1d("shade", self.k_shade, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
-                         self.d_params, out, per_item=8)
-            else:
-                k = g.kernel("shade.cl", "shade", dict(self.defines, STATIC_OUT=1))
-                g.run_1d("shade", k, surf.n, surf.p_obj, surf.n_obj, self.frame(t), self.d_material,
-                         self.d_params, out, static, per_item=8)
+            shade = self.shade_pass if static is None else Pass(g, "shade.cl", "shade",
+                                                                 dict(self.defines, STATIC_OUT=1))
+            shade.over(surf.n, per_item=8, r_p_obj=surf.p_obj, r_n_obj=surf.n_obj, r_frame=self.frame(t),
+                       r_material=self.d_material, r_params=self.d_params, rw_color=out,
+                       rw_static=self.no_static if static is None else static)
         except guard.NonFiniteOutput as exc:  # --debug: name the object and material that made it
             raise guard.NonFiniteOutput(f"{exc}; {self._material_at(surf, out, static)}") from None
         self.shader_evals += surf.n

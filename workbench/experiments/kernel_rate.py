@@ -40,12 +40,13 @@ def plain_shade_rate(r: Renderer, t: int, launches: int = 7, local_sizes: tuple[
     for local in local_sizes:
         items = -(-surf.n // LANES)
         padded = -(-items // local) * local
-        args = (surf.p_obj, surf.n_obj, frame, r.d_material, r.d_params, out, np.int32(surf.n))
-        g.run("shade", r.k_shade, (padded,), *args, local_size=(local,))  # first launch of a size: JIT
+        args = dict(r_p_obj=surf.p_obj, r_n_obj=surf.n_obj, r_frame=frame, r_material=r.d_material,
+                    r_params=r.d_params, rw_color=out, rw_static=r.no_static, n=surf.n)
+        r.shade_pass((padded,), local_size=(local,), **args)  # first launch of a size: JIT
         g.take_timings()
         ms = []
         for _ in range(launches):
-            g.run("shade", r.k_shade, (padded,), *args, local_size=(local,))
+            r.shade_pass((padded,), local_size=(local,), **args)
             ms.append(g.take_timings()["shade"])
         m = statistics.median(ms)
         res["by_local_size"][local] = {"ms": m, "samples_per_s": surf.n / (m * 1e-3)}

@@ -17,6 +17,7 @@ import numpy as np
 
 from workbench.engine import rng
 from workbench.engine.methods.base import Method, Param
+from workbench.gpu.launch import Pass
 
 
 class JitteredReprojection(Method):
@@ -45,10 +46,10 @@ class JitteredReprojection(Method):
         _, sample = r.sample(t, centers + jitter)
         have = self.last_t is not None
         prev_frame = r.frame(self.last_t if have else t)
-        k = g.kernel("jittered/update.cl", "jittered_update", r.defines)
-        g.run("update", k, (w, h), sample, center.p_obj, center.n_obj, prev_frame, self.hist[0], np.int32(w),
-              np.int32(h), np.int32(have), np.float32(self.params["alpha"]), np.float32(self.params["depth_tol"]),
-              self.hist[1], self.color, self.fail, local_size=None)
+        update = Pass(g, "jittered/update.cl", "jittered_update", r.defines, name="update")
+        update((w, h), r_sample=sample, r_p_center=center.p_obj, r_n_center=center.n_obj, r_frame_prev=prev_frame,
+               r_history=self.hist[0], width=w, height=h, have_history=have, alpha=self.params["alpha"],
+               depth_tol=self.params["depth_tol"], rw_history=self.hist[1], rw_color=self.color, rw_fail=self.fail)
         self.hist.reverse()
         self.last_t = t
         return self._rgb(self.color), np.ones((h, w), np.float32), {

@@ -6,6 +6,7 @@ import numpy as np
 
 from workbench.engine import rng
 from workbench.engine.methods.base import Method, Param
+from workbench.gpu.launch import Pass
 
 
 def stratified_offsets(n: int, u: np.ndarray) -> np.ndarray:
@@ -29,6 +30,6 @@ class Stratified(Method):
         _, samples = r.sample(t, px)
         g = r.gpu
         acc = g.zeros((h * w, 4), np.float32)
-        g.run_1d("resolve", g.kernel("accumulate.cl", "accumulate"), h * w, samples, np.int32(n * n),
-                 np.float32(1.0 / (n * n)), acc)
+        resolve = Pass(g, "accumulate.cl", "accumulate", name="resolve")  # the box filter over the n × n samples
+        resolve.over(h * w, r_samples=samples, samples_per_pixel=n * n, weight=1.0 / (n * n), rw_sum=acc)
         return self._rgb(acc), np.full((h, w), n * n, np.float32), {}

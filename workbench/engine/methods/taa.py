@@ -29,6 +29,7 @@ import numpy as np
 
 from workbench.engine.methods.base import Method, Param
 from workbench.engine.methods.jittered import JitteredReprojection
+from workbench.gpu.launch import Pass
 
 
 def radical_inverse(i: int, base: int) -> float:
@@ -74,11 +75,11 @@ class TemporalAA(Method):
         _, sample = r.sample(t, centers + self.jitter(t))
         have = self.last_t is not None
         prev_frame = r.frame(self.last_t if have else t)
-        k = g.kernel("taa/update.cl", "taa_update", r.defines)
+        update = Pass(g, "taa/update.cl", "taa_update", r.defines, name="update")
         p = self.params
-        g.run("update", k, (w, h), sample, center.p_obj, center.n_obj, prev_frame, self.hist[0], np.int32(w),
-              np.int32(h), np.int32(have), np.float32(p["alpha"]), np.float32(p["gamma"]), np.float32(p["depth_tol"]),
-              self.hist[1], self.color, self.fail, local_size=None)
+        update((w, h), r_sample=sample, r_p_center=center.p_obj, r_n_center=center.n_obj, r_frame_prev=prev_frame,
+               r_history=self.hist[0], width=w, height=h, have_history=have, alpha=p["alpha"], gamma=p["gamma"],
+               depth_tol=p["depth_tol"], rw_history=self.hist[1], rw_color=self.color, rw_fail=self.fail)
         self.hist.reverse()
         self.last_t = t
         return self._rgb(self.color), np.ones((h, w), np.float32), {
