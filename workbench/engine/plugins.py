@@ -65,7 +65,7 @@ def _where_in(exc: BaseException, path: str | None) -> str:
 
 
 def builtin_keys() -> set[str]:
-    from workbench.engine.methods import METHODS
+    from workbench.engine.methods.registry import METHODS
 
     return {k for k in METHODS if k not in SOURCES}
 
@@ -174,7 +174,7 @@ def _guard_render(cls: type) -> None:
 
 
 def _register(cls: type, where: str) -> str:
-    from workbench.engine.methods import METHODS
+    from workbench.engine.methods.registry import METHODS
 
     key = check_class(cls, where)
     other = METHODS.get(key)
@@ -331,7 +331,7 @@ def attach(session: Any, paths: list[Path]) -> None:
 def unload_all() -> None:
     """Forget every plugin method (tests; a process normally keeps them)."""
     global _ENTRY_POINTS_DONE
-    from workbench.engine.methods import METHODS
+    from workbench.engine.methods.registry import METHODS
 
     for key in list(SOURCES):
         METHODS.pop(key, None)

@@ -48,6 +48,7 @@ from workbench.engine.results import FrameRow, RunResult
 from workbench.engine.session import Session
 from workbench.io import report
 from workbench.io.charts import png_bytes
+from workbench.io.report import md_table
 
 PAPER_BYTES_PER_PIXEL = 27e6 / (1024 * 768)  # §7: 27 MB extra at 1024×768 ≈ 34.3 B/px
 
@@ -364,22 +365,6 @@ TABLE = [("session", "session"), ("method", "setting"), ("psnr", "PSNR dB"), ("s
          ("ms_vs_noaa", "× noaa"), ("ms_vs_ss4", "× ss4"), ("evals_per_pixel", "evals/px"),
          ("rays_per_pixel", "rays/px"), ("state_bytes_per_pixel", "state B/px"),
          ("device_bytes_per_pixel", "device B/px")]
-
-
-def _fmt(v: Any) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, float):
-        return f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
-    return str(v)
-
-
-def md_table(header: list[str], lines: list[list[Any]]) -> str:
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(_fmt(v) for v in ln) + " |" for ln in lines]
-    return "\n".join(out) + "\n"
 
 
 def pass_table(rows: list[dict[str, Any]], methods: tuple[str, ...] = ("amortized", "ss4", "noaa")) -> str:

@@ -86,7 +86,7 @@ def shader_rate(session: Session, rows: list[dict[str, Any]], renderer: Renderer
 
 
 def rate_table(rate: dict[str, Any]) -> str:
-    from workbench.experiments.bench import md_table
+    from workbench.io.report import md_table
 
     p = rate["plain"]
     w, h = rate["size"]

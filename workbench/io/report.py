@@ -6,6 +6,7 @@ import csv
 import io
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -88,3 +89,20 @@ def jsonable(o):
     if isinstance(o, float) and not np.isfinite(o):
         return None
     return o
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
+    return str(v)
+
+
+def md_table(header: list[str], lines: list[list[Any]]) -> str:
+    """A Markdown table (None as empty, bools as yes/no, floats to 4 significant digits)."""
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(_cell(v) for v in ln) + " |" for ln in lines]
+    return "\n".join(out) + "\n"

@@ -1,4 +1,4 @@
-"""Method registry: the keys are the names used in sessions, results, file names and the GUI."""
+"""The methods: the registry (registry.py), a key's class, and making a method on a renderer."""
 
 from __future__ import annotations
 
@@ -6,26 +6,10 @@ import re
 from typing import Any
 
 from workbench.core.errors import WorkbenchError
-from workbench.engine.methods.amortized import AmortizedSupersampling
 from workbench.engine.methods.base import FrameOutput, Method, Param
-from workbench.engine.methods.jittered import JitteredReprojection
-from workbench.engine.methods.noaa import NoAA
+from workbench.engine.methods.registry import DEFAULT_METHODS, METHODS, register
 from workbench.engine.methods.stratified import Stratified
-from workbench.engine.methods.taa import TemporalAA
 from workbench.engine.render import Renderer
-
-METHODS: dict[str, type[Method]] = {
-    "noaa": NoAA,
-    "jittered": JitteredReprojection,
-    "amortized": AmortizedSupersampling,
-    "taa": TemporalAA,
-}
-DEFAULT_METHODS = ["noaa", "jittered", "ss2", "ss3", "ss4"]
-
-
-def register(cls: type[Method]) -> type[Method]:
-    METHODS[cls.key] = cls
-    return cls
 
 
 def method_class(key: str, file: object = None, field: str = "methods") -> tuple[type[Method], dict[str, Any]]:
