@@ -37,12 +37,12 @@ def cache_dir() -> Path:
 
 # The kernels a ground-truth frame runs; what they include is followed (a change to any method's
 # own passes keeps the cache).
-GT_KERNELS = ("surface.cl", "shade.cl", "accumulate.cl")
+GT_KERNELS = ("surface.cl", "shade.cl", "accumulate.cl", "deform/surface.cl")
 PACKAGE_DIR = Path(__file__).resolve().parent
 # The host code a sample goes through: camera and object motion, the rays (render.py), the random
 # offsets, the scene, its meshes and materials as loaded, and the program build (gpu/context.py).
 HOST_SOURCES = tuple(PACKAGE_DIR / f for f in ("groundtruth.py", "motion.py", "rng.py", "render.py", "scene.py",
-                                               "schema.py", "materials.py", "user_shaders.py")) + (
+                                               "schema.py", "materials.py", "user_shaders.py", "deform.py", "horse.py")) + (
     PACKAGE_DIR.parent / "gpu" / "context.py",)
 _INCLUDE = re.compile(rb'^\s*#\s*include\s*[<"]([^">]+)[">]', re.M)
 

@@ -22,7 +22,7 @@ import pyopencl.array as cla
 from gpu import guard
 from gpu.context import GpuContext, GpuError, default_context
 from workbench.errors import WorkbenchError
-from workbench import user_shaders
+from workbench import deform, user_shaders
 from workbench.scene import FRAME_LAYOUT, Scene
 
 MAX_SIZE = 8192
@@ -95,6 +95,8 @@ class Renderer:
                 raise
             raise bad from None
         self.k_rays = g.kernel("rays.cl", "rays", self.defines)
+        # Deforming meshes: per-triangle slots, the frame's normals, pass "surface_deform".
+        self._deform = deform.RendererState(self) if deform.deforming(scene) else None
         self._no_items = g.zeros((1,), np.int32)  # r_items of a frame-mode "rays" launch (never read)
         self._ray_store: np.ndarray | None = None
         self._ray_buffer: cl.Buffer | None = None  # USE_HOST_PTR over the whole _ray_store, made with it
@@ -210,7 +212,7 @@ class Renderer:
         """Open3D cast of (n, 6) rays at frame t, then the surface pass; host time since t0 is "raycast"."""
         import open3d as o3d
 
-        rc = self.scene.raycasting_scene(t)
+        rc = self.scene.raycasting_scene(t) if self._deform is None else self._deform.raycasting_scene(t)
         hit = rc.cast_rays(o3d.core.Tensor.from_numpy(rays))
         # t_hit is inf on a miss; "surface" never reads it there (it keys misses on the geometry id).
         hits = [np.ascontiguousarray(hit[name].numpy(), dtype)
@@ -227,8 +229,11 @@ class Renderer:
         # buffer is the host memory itself. That memory must outlive the queued kernel, whoever
         # drops the Surface: it is held with the kernel's event until the event completes.
         inputs = [cl.Buffer(g.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=a) for a in hits]
-        ev = g.run_1d("surface", self.k_surface, n, *inputs, self.d_vertices, self.d_normals, self.d_triangles,
-                      self.d_tri_offset, p_obj, n_obj)
+        if self._deform is None:
+            ev = g.run_1d("surface", self.k_surface, n, *inputs, self.d_vertices, self.d_normals, self.d_triangles,
+                          self.d_tri_offset, p_obj, n_obj)
+        else:
+            ev = self._deform.surface(t, inputs, p_obj, n_obj)
         done = cl.command_execution_status.COMPLETE
         self._in_flight = [(e, k) for e, k in self._in_flight if e.command_execution_status != done]
         self._in_flight.append((ev, (hit, hits, inputs)))

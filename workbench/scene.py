@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from workbench.errors import WorkbenchError
-from workbench import user_shaders
+from workbench import deform, user_shaders
 from workbench.materials import MATERIALS, MaterialInfo, material_params
 from workbench.user_shaders import UserShader
 from workbench.motion import Motion, euler_matrix
@@ -674,6 +674,7 @@ class SceneObject:
     rest: np.ndarray  # 4×4 object->world at rest
     motion: Motion
     user: MaterialInfo | None = None  # a user shader's (material is then its file, "stripes.cl")
+    deform: Any = None  # a deforming mesh's vertex animation (workbench/deform.py), None: rigid
 
     @property
     def info(self) -> MaterialInfo:
@@ -737,7 +738,7 @@ class Scene:
         for ot in root.list_of_tables("objects", min_len=1):
             ot.reject_unknown(
                 {"name", "mesh", "size", "radius", "tube_radius", "height", "resolution", "profile", "segments",
-                 "material", "params", "translate", "rotate_deg", "scale", "motion"}
+                 "material", "params", "translate", "rotate_deg", "scale", "motion"} | deform.OBJECT_KEYS
             )
             mat = ot.str("material")
             user = None
@@ -757,7 +758,7 @@ class Scene:
             s = ot.num("scale", default=1.0, lo=1e-9)
             rest[:3, :3] = euler_matrix(ot.vec("rotate_deg", 3, default=[0, 0, 0])) * s
             rest[:3, 3] = ot.vec("translate", 3, default=[0, 0, 0])
-            mesh = load_mesh(ot.str("mesh"), ot, base)
+            mesh, deformer = deform.load_object_mesh(ot, base)  # a plain mesh, or a deforming one
             _check_object_range(ot, mat, params, mesh, s, user)
             objects.append(
                 SceneObject(
@@ -768,6 +769,7 @@ class Scene:
                     rest=rest,
                     motion=Motion.parse(ot.table("motion", default=None), "object"),
                     user=user,
+                    deform=deformer,
                 )
             )
         lights = []
@@ -918,6 +920,8 @@ class Scene:
             base = L["FR_OBJ"] + L["FR_OBJ_STRIDE"] * o
             rec[base : base + 3] = m[:3]
             rec[base + 3 : base + 6] = np.linalg.inv(m)[:3]
+        if any(o.deform is not None for o in self.objects):  # one more "object" per deforming triangle
+            rec = np.concatenate([rec, deform.slot_rows(self, t)])
         return rec.astype(np.float32)
 
     def raycasting_scene(self, t: int) -> Any:
@@ -929,6 +933,8 @@ class Scene:
         for o, obj in enumerate(self.objects):
             m = self.object_to_world(o, t)
             vw = (obj.mesh.vertices.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+            if obj.deform is not None:
+                vw = deform.world_vertices(self, o, t)
             gid = rc.add_triangles(o3d.core.Tensor(vw), o3d.core.Tensor(obj.mesh.triangles.astype(np.uint32)))
             assert gid == o, "Open3D geometry ids are expected in insertion order"
         self._rc_cache = (t, rc)
@@ -941,8 +947,8 @@ class Scene:
             return bool(self._dynamic_override)
         if any(not light.motion.is_static or light.switch_on_frame is not None for light in self.lights):
             return True
-        if any(not o.motion.is_static for o in self.objects):
-            return True  # a moving object turns under a fixed light
+        if any(not o.motion.is_static or o.deform is not None for o in self.objects):
+            return True  # a moving or deforming object turns under a fixed light
         view_dependent = any(o.info.specular(o.params) > 0 for o in self.objects)
         return view_dependent and not self.camera.motion.is_static
 
@@ -951,6 +957,7 @@ class Scene:
         blob = json.dumps(self.raw, sort_keys=True, default=str).encode()
         for obj in self.objects:
             blob += obj.mesh.vertices.tobytes() + obj.mesh.triangles.tobytes()
+        blob += deform.digest(self)  # b"" for a rigid scene
         for shader in self.user_shaders:  # what a user shader computes is its source (none: as before)
             blob += b"user shader\0" + shader.spec.encode() + b"\0" + shader.source.encode()
         return hashlib.sha256(blob).hexdigest()[:16]

@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from workbench import rng
+from workbench import deform, rng
 from workbench.alpha_table import PHI, SIGMA_JITTER, load as load_alpha_table, update_index
 from workbench.methods.base import Method, Param
 
@@ -180,7 +180,7 @@ class AmortizedSupersampling(Method):
 
     def _defines(self) -> dict[str, object]:
         d = dict(self.r.defines)
-        d["FRAME_STRIDE"] = d["FR_OBJ"] + d["FR_OBJ_STRIDE"] * len(self.r.scene.objects)
+        d["FRAME_STRIDE"] = d["FR_OBJ"] + d["FR_OBJ_STRIDE"] * deform.slot_count(self.r.scene)
         if self.dynamic:
             d["DYNAMIC"] = 1
         if self.params["points"] == "derived":
@@ -267,13 +267,15 @@ class AmortizedSupersampling(Method):
         the 3×4 object->camera map of frame τ_k, entry by entry."""
         sc, w, h = self.r.scene, self.r.width, self.r.height
         kmat = sc.intrinsics(w, h)
-        out = np.zeros((4 + 12 * len(sc.objects), 4), np.float64)
+        out = np.zeros((4 + 12 * deform.slot_count(sc), 4), np.float64)
         out[0:4] = np.array([kmat[0, 0], kmat[1, 1], kmat[0, 2], kmat[1, 2]])[:, None]
         for k, tk in enumerate(taus):
             w2c, _ = sc.view(tk)
             for o in range(len(sc.objects)):
                 c = w2c @ sc.object_to_world(o, tk)  # 3×4
                 out[4 + 12 * o : 16 + 12 * o, k] = c.reshape(-1)
+            if deform.deforming(sc):  # the deforming triangles' slots (workbench/deform.py)
+                out[4 + 12 * len(sc.objects) :, k] = deform.lane_columns(sc, tk, w2c)
         return out.astype(np.float32)
 
     def _adaptive_samples(self, t: int):

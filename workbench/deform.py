@@ -1,0 +1,483 @@
+"""Vertex-animated (deforming) meshes and their exact reprojection (SPEC §3, §4; issue 20).
+
+Two forms in a scene's `[[objects]]`:
+
+- a key-frame sequence of meshes with one topology, read with Open3D and interpolated linearly:
+
+      mesh = "flag_*.ply"        # the files the pattern matches, in natural name order
+      key_frames = [0, 6, 12]    # the frame of each key (default 0, 1, 2, ...)
+      cycle = 18                 # optional: repeat every 18 frames (the last key blends into the first)
+
+- a deformation defined in the scene, `deform = { type = ..., ... }`:
+  `gallop` (the generated `mesh = "horse"`, workbench/horse.py: `period`, `swing_deg`, `knee_deg`,
+  `bob`, `pitch_deg`) and `wave` (any mesh: p += amplitude·sin(2π(p·direction/wavelength −
+  t/period))·axis, `amplitude`, `wavelength`, `period`, `direction`, `axis`).
+
+The first key (the undeformed mesh for `deform`) is the rest pose: materials are evaluated at the
+rest-pose point, so textures stay on the surface as it deforms.
+
+Exact reprojection. A hit at frame t gives (object, triangle, barycentrics). The point with the
+same barycentrics on the same triangle at frame t−k is Σ b_i V_i(t−k). Every triangle f of a
+deforming object has, at every frame, the affine map A_f(t) that takes its rest triangle onto its
+triangle at t (and its rest normal onto its normal at t, scaled by √(area ratio)): A_f(t) maps the
+rest point with barycentrics b to the point with barycentrics b at t, exactly. These maps are
+appended to the frame record as one more "object" each (a *slot*; pass "surface" writes the slot
+index into p_obj.w), so every kernel that reprojects with the object's transform (jittered, taa,
+amortized's gather, resolve and the velocity behind α_τb, the tests' "reproject" pass) carries a
+deforming point to any earlier frame with no change. Rigid scenes have no slots: their frame
+records, kernels and results are the same as before.
+
+Per frame a deforming object costs: its vertex positions and normals (host), the normals' upload,
+the RaycastingScene rebuild (Open3D) and its slot maps in the frame record; `cost()` and the run's
+summary ("deforming") report them per frame, and the pass timings carry them as "deform".
+Reference: tests/reference/deform.py.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from workbench.errors import WorkbenchError
+from workbench.schema import Table
+
+DEFORM_TYPES = ("gallop", "wave")
+OBJECT_KEYS = {"deform", "key_frames", "cycle"}  # beside the scene format's object keys
+
+
+# {{{ deformers
+
+
+class Deformer:
+    """Vertex positions (object space, the rest pose's vertex order) as a pure function of t."""
+
+    kind = ""
+
+    def positions(self, t: float) -> np.ndarray:  # (V, 3) float64
+        raise NotImplementedError
+
+    def digest(self) -> bytes:
+        return self.kind.encode()
+
+
+@dataclass
+class KeyFrames(Deformer):
+    keys: np.ndarray  # (K, V, 3) float64
+    frames: np.ndarray  # (K,) float64, increasing
+    cycle: float | None = None
+    kind = "keys"
+
+    def positions(self, t: float) -> np.ndarray:
+        f = self.frames
+        tt = float(t)
+        if self.cycle is not None:
+            tt = f[0] + (tt - f[0]) % self.cycle
+            if tt >= f[-1]:  # between the last key and the first key's next cycle
+                w = (tt - f[-1]) / (f[0] + self.cycle - f[-1])
+                return self.keys[-1] if w == 0 else (1 - w) * self.keys[-1] + w * self.keys[0]
+        if tt <= f[0]:
+            return self.keys[0]
+        if tt >= f[-1]:
+            return self.keys[-1]
+        i = int(np.searchsorted(f, tt, side="right")) - 1
+        w = (tt - f[i]) / (f[i + 1] - f[i])
+        return self.keys[i] if w == 0 else (1 - w) * self.keys[i] + w * self.keys[i + 1]
+
+    def digest(self) -> bytes:
+        return b"keys" + self.keys.tobytes() + self.frames.tobytes() + repr(self.cycle).encode()
+
+
+@dataclass
+class Wave(Deformer):
+    rest: np.ndarray  # (V, 3) float64
+    amplitude: float
+    wavelength: float
+    period: float
+    direction: np.ndarray
+    axis: np.ndarray
+    kind = "wave"
+
+    def positions(self, t: float) -> np.ndarray:
+        phase = 2 * np.pi * (self.rest @ self.direction / self.wavelength - float(t) / self.period)
+        return self.rest + self.amplitude * np.sin(phase)[:, None] * self.axis
+
+
+@dataclass
+class Gallop(Deformer):
+    gait: Any
+    kind = "gallop"
+
+    def positions(self, t: float) -> np.ndarray:
+        from workbench import horse
+
+        return horse.vertices(float(t), self.gait)
+
+    def digest(self) -> bytes:
+        return b"gallop" + repr(self.gait).encode()
+
+
+# }}}
+
+# {{{ scene format
+
+
+def _natural(s: str) -> list:
+    return [int(x) if x.isdigit() else x for x in re.split(r"(\d+)", s)]
+
+
+def _mesh(v: np.ndarray, f: np.ndarray, tbl: Table, what: str):
+    """A Mesh from rest vertices and triangles as scene.load_mesh makes one: degenerate triangles
+    dropped (the same ones from every key), vertex normals computed with Open3D."""
+    from workbench.scene import Mesh, _o3d
+
+    o3d = _o3d()
+    extent = float(np.abs(v).max()) if v.size else 0.0
+    area2 = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    f = f[area2 > 1e-12 * max(1.0, extent) ** 2]
+    if len(f) == 0:
+        raise WorkbenchError(f"{what} has only degenerate triangles", file=tbl.file, field=tbl.path("mesh"))
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(f))
+    m.compute_vertex_normals()
+    n = np.asarray(m.vertex_normals, np.float64)
+    return Mesh(v.astype(np.float32), n.astype(np.float32), f.astype(np.int32))
+
+
+def _key_frames(ot: Table, pattern: str, base: Path | None):
+    from workbench.scene import MAX_MESH_COORD, read_mesh_file
+
+    where = {"file": ot.file, "field": ot.path("mesh")}
+    pat = Path(pattern)
+    if not pat.is_absolute() and base is not None:
+        pat = base / pat
+    files = sorted((Path(p) for p in glob.glob(str(pat)) if Path(p).is_file()), key=lambda p: _natural(p.name))
+    if not files:
+        raise WorkbenchError(f"no mesh file matches '{pat}'", **where)
+    keys, tris = [], None
+    for i, path in enumerate(files):
+        v, f = read_mesh_file(path, ot)
+        if tris is None:
+            tris = f
+        elif len(v) != len(keys[0]):
+            raise WorkbenchError(f"key mesh '{path}' has {len(v)} vertices, the first key '{files[0]}' has "
+                                 f"{len(keys[0])} (every key needs the same topology)", **where)
+        elif len(f) != len(tris):
+            raise WorkbenchError(f"key mesh '{path}' has {len(f)} triangles, the first key '{files[0]}' has "
+                                 f"{len(tris)} (every key needs the same topology)", **where)
+        elif not np.array_equal(f, tris):
+            k = int(np.argmax((f != tris).any(axis=1)))
+            raise WorkbenchError(f"key mesh '{path}': triangle {k} joins other vertices than in the first key "
+                                 f"'{files[0]}' (every key needs the same topology)", **where)
+        if not np.all(np.isfinite(v)):
+            raise WorkbenchError(f"key mesh '{path}' has non-finite vertex coordinates", **where)
+        if float(np.abs(v).max()) > MAX_MESH_COORD:
+            raise WorkbenchError(f"key mesh '{path}': coordinates reach {float(np.abs(v).max()):.3g} "
+                                 f"(at most {MAX_MESH_COORD:g})", **where)
+        keys.append(v)
+    if ot.has("key_frames"):
+        kf = ot.data["key_frames"]
+        ok = isinstance(kf, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in kf)
+        if not ok:
+            raise WorkbenchError("must be a list of frame numbers", file=ot.file, field=ot.path("key_frames"))
+        if len(kf) != len(files):
+            raise WorkbenchError(f"has {len(kf)} frames for {len(files)} key meshes matching '{pattern}'",
+                                 file=ot.file, field=ot.path("key_frames"))
+        frames = np.asarray(kf, np.float64)
+        if not np.all(np.isfinite(frames)) or np.any(np.diff(frames) <= 0):
+            raise WorkbenchError("must be finite and increasing", file=ot.file, field=ot.path("key_frames"))
+    else:
+        frames = np.arange(len(files), dtype=np.float64)
+    cycle = None
+    if ot.has("cycle"):
+        cycle = ot.num("cycle", lo=1e-9)
+        if cycle <= frames[-1] - frames[0]:
+            raise WorkbenchError(f"must exceed the keys' span ({frames[-1] - frames[0]:g} frames)", file=ot.file,
+                                 field=ot.path("cycle"))
+    mesh = _mesh(keys[0], tris, ot, f"key mesh '{files[0]}'")
+    return mesh, KeyFrames(np.stack(keys), frames, cycle)
+
+
+def _unit(tbl: Table, key: str, default: list) -> np.ndarray:
+    v = tbl.vec(key, 3, default=default, nonzero=True)
+    return v / np.linalg.norm(v)
+
+
+def load_object_mesh(ot: Table, base: Path | None):
+    """(Mesh, Deformer or None) of one `[[objects]]` table: a key-frame pattern (`*` or `?` in
+    `mesh`), the generated "horse", any mesh with a `deform` table, or a plain mesh."""
+    from workbench import horse
+    from workbench.scene import load_mesh
+
+    spec = ot.str("mesh")
+    keyed = any(c in spec for c in "*?[")
+    for k in ("key_frames", "cycle"):
+        if ot.has(k) and not keyed:
+            raise WorkbenchError("needs a key-frame mesh pattern in 'mesh' (e.g. \"horse_*.ply\")", file=ot.file,
+                                 field=ot.path(k))
+    dt = ot.table("deform", default=None)
+    if keyed:
+        if dt is not None:
+            raise WorkbenchError("a key-frame mesh is animated by its keys: no 'deform' with it", file=ot.file,
+                                 field=ot.path("deform"))
+        return _key_frames(ot, spec, base)
+    if spec == "horse":
+        mesh = _mesh(horse.vertices(None), horse.triangles(), ot, "horse")
+    else:
+        mesh = load_mesh(spec, ot, base)
+    if dt is None:
+        return mesh, None
+    kind = dt.str("type", choices=set(DEFORM_TYPES))
+    if kind == "gallop":
+        dt.reject_unknown({"type", "period", "swing_deg", "knee_deg", "bob", "pitch_deg"})
+        if spec != "horse":
+            raise WorkbenchError("deforms the generated horse only (mesh = \"horse\")", file=ot.file,
+                                 field=dt.path("type"))
+        g = horse.Gait()
+        gait = horse.Gait(period=dt.num("period", default=g.period, lo=1.0, hi=1e6),
+                          swing_deg=dt.num("swing_deg", default=g.swing_deg, lo=0.0, hi=80.0),
+                          knee_deg=dt.num("knee_deg", default=g.knee_deg, lo=0.0, hi=150.0),
+                          bob=dt.num("bob", default=g.bob, lo=0.0, hi=1.0),
+                          pitch_deg=dt.num("pitch_deg", default=g.pitch_deg, lo=0.0, hi=45.0))
+        return mesh, Gallop(gait)
+    dt.reject_unknown({"type", "amplitude", "wavelength", "period", "direction", "axis"})
+    ext = float(np.abs(mesh.vertices).max())
+    return mesh, Wave(mesh.vertices.astype(np.float64), dt.num("amplitude", default=0.1, lo=-ext * 10, hi=ext * 10),
+                      dt.num("wavelength", default=1.0, lo=1e-6), dt.num("period", default=24.0, lo=1e-6),
+                      _unit(dt, "direction", [1, 0, 0]), _unit(dt, "axis", [0, 0, 1]))
+
+
+# }}}
+
+# {{{ slots: one frame-record "object" per triangle of a deforming object
+
+
+def deforming(scene) -> list[int]:
+    return [o for o, obj in enumerate(scene.objects) if getattr(obj, "deform", None) is not None]
+
+
+def slot_bases(scene) -> np.ndarray:
+    """(objects,) int32: the first slot of each deforming object's triangles, -1 for rigid objects."""
+    out = np.full(len(scene.objects), -1, np.int32)
+    s = len(scene.objects)
+    for o in deforming(scene):
+        out[o] = s
+        s += len(scene.objects[o].mesh.triangles)
+    return out
+
+
+def slot_count(scene) -> int:
+    """Objects plus one slot per triangle of every deforming object (= objects for a rigid scene)."""
+    return len(scene.objects) + sum(len(scene.objects[o].mesh.triangles) for o in deforming(scene))
+
+
+def _cache(scene) -> dict:
+    c = getattr(scene, "_deform_cache", None)
+    if c is None:
+        c = scene._deform_cache = {}
+        scene._deform_ms = {}
+    if len(c) > 512:
+        c.clear()
+    return c
+
+
+def _timed(scene, t: float, what: str, ms: float) -> None:
+    scene._deform_ms.setdefault(what, {})[t] = scene._deform_ms.setdefault(what, {}).get(t, 0.0) + ms
+
+
+def positions(scene, o: int, t: float) -> np.ndarray:
+    """(V, 3) float64 object-space vertices of object o at frame t (read-only, cached)."""
+    c = _cache(scene)
+    key = ("pos", o, t)
+    if key not in c:
+        t0 = time.perf_counter()
+        v = np.asarray(scene.objects[o].deform.positions(t), np.float64)
+        if not np.all(np.isfinite(v)):
+            raise WorkbenchError(f"object '{scene.objects[o].name}' has non-finite vertices at frame {t:g}",
+                                 file=scene.source, field=f"objects[{o}].deform")
+        v.flags.writeable = False
+        c[key] = v
+        _timed(scene, t, "positions", (time.perf_counter() - t0) * 1e3)
+    return c[key]
+
+
+def normals(scene, o: int, t: float) -> np.ndarray:
+    """(V, 3) float32 unit vertex normals of object o at frame t (area-weighted, as Open3D's)."""
+    c = _cache(scene)
+    key = ("nrm", o, t)
+    if key not in c:
+        t0 = time.perf_counter()
+        v = positions(scene, o, t)
+        f = scene.objects[o].mesh.triangles
+        fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        n = np.zeros_like(v)
+        for i in range(3):
+            for a in range(3):
+                n[:, a] += np.bincount(f[:, i], fn[:, a], minlength=len(v))
+        ln = np.linalg.norm(n, axis=1, keepdims=True)
+        n = np.where(ln > 0, n / np.where(ln > 0, ln, 1), scene.objects[o].mesh.normals)
+        c[key] = n.astype(np.float32)
+        _timed(scene, t, "normals", (time.perf_counter() - t0) * 1e3)
+    return c[key]
+
+
+def triangle_maps(rest: np.ndarray, tris: np.ndarray, now: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(F, 4, 4) float64: per triangle, rest object space -> world at a frame whose vertices are
+    `now` (object space) and whose object transform is m: the affine map taking the rest triangle
+    (v0, v1, v2, and v0 + n/√|n|) onto the triangle now (the same, with its own normal). Exact for
+    every point of the triangle; a triangle collapsed to a line or a point moves by its centroid."""
+    r0, r1, r2 = (rest[tris[:, i]] for i in range(3))
+    d0, d1, d2 = (now[tris[:, i]] for i in range(3))
+
+    def basis(a, b, c):
+        e1, e2 = b - a, c - a
+        n = np.cross(e1, e2)
+        ln = np.linalg.norm(n, axis=1)
+        return np.stack([e1, e2, n / np.sqrt(np.where(ln > 0, ln, 1.0))[:, None]], axis=-1), ln
+
+    br, _ = basis(r0, r1, r2)
+    bd, ld = basis(d0, d1, d2)
+    scale = max(1.0, float(np.abs(now).max()))
+    ok = ld > 1e-12 * scale * scale
+    a = np.broadcast_to(np.eye(3), br.shape).copy()
+    a[ok] = bd[ok] @ np.linalg.inv(br[ok])
+    tr = d0 - np.einsum("fij,fj->fi", a, r0)
+    tr[~ok] = ((d0 + d1 + d2) - (r0 + r1 + r2))[~ok] / 3.0
+    out = np.zeros((len(tris), 4, 4))
+    out[:, :3, :3] = m[:3, :3] @ a
+    out[:, :3, 3] = tr @ m[:3, :3].T + m[:3, 3]
+    out[:, 3, 3] = 1.0
+    return out
+
+
+def slot_transforms(scene, t: float) -> np.ndarray:
+    """(slots beyond the objects, 4, 4) float64: every deforming triangle's rest -> world map at t."""
+    c = _cache(scene)
+    key = ("maps", t)
+    if key not in c:
+        t0 = time.perf_counter()
+        parts = []
+        for o in deforming(scene):
+            obj = scene.objects[o]
+            parts.append(triangle_maps(obj.mesh.vertices.astype(np.float64), obj.mesh.triangles,
+                                       positions(scene, o, t), scene.object_to_world(o, t)))
+        maps = np.concatenate(parts) if parts else np.zeros((0, 4, 4))
+        maps.flags.writeable = False
+        c[key] = maps
+        _timed(scene, t, "maps", (time.perf_counter() - t0) * 1e3)
+    return c[key]
+
+
+def slot_rows(scene, t: float) -> np.ndarray:
+    """Frame-record rows of the slots (FRAME_LAYOUT's per-object layout: object->world 3×4, then
+    world->object 3×4), float64."""
+    maps = slot_transforms(scene, t)
+    rows = np.concatenate([maps[:, :3], np.linalg.inv(maps)[:, :3]], axis=1)  # (S, 6, 4)
+    return rows.reshape(-1, 4)
+
+
+def lane_columns(scene, t: float, w2c: np.ndarray) -> np.ndarray:
+    """The slots' 3×4 object->camera maps at frame t, entry by entry (amortized's lanes)."""
+    return np.einsum("ij,sjk->sik", w2c, slot_transforms(scene, t)).reshape(-1)
+
+
+def world_vertices(scene, o: int, t: float) -> np.ndarray:
+    """(V, 3) float32 world-space vertices of object o at frame t (rigid or deforming)."""
+    obj = scene.objects[o]
+    m = scene.object_to_world(o, t)
+    v = positions(scene, o, t) if obj.deform is not None else obj.mesh.vertices.astype(np.float64)
+    return (v @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+
+
+def digest(scene) -> bytes:
+    return b"".join(b"deform\0%d\0" % o + scene.objects[o].deform.digest() for o in deforming(scene))
+
+
+# }}}
+
+# {{{ the renderer's side
+
+
+class RendererState:
+    """What a Renderer adds for a scene with deforming objects: per-slot materials, the slot bases,
+    the frame's vertex normals on the device, and pass "surface_deform" (shaders/deform/surface.cl)."""
+
+    def __init__(self, r) -> None:
+        self.r = r
+        sc, g = r.scene, r.gpu
+        self.bases = slot_bases(sc)
+        owner = list(range(len(sc.objects)))
+        for o in deforming(sc):
+            owner += [o] * len(sc.objects[o].mesh.triangles)
+        objs = [sc.objects[o] for o in owner]
+        r.d_material = g.to_device(np.asarray([o.info.id for o in objs], np.int32))
+        r.d_params = g.to_device(np.concatenate([o.params for o in objs]).astype(np.float32))
+        r.d_shininess = g.to_device(np.asarray([o.info.shininess for o in objs], np.float32))
+        self.d_bases = g.to_device(self.bases)
+        self.k_surface = g.kernel("deform/surface.cl", "surface_deform", r.defines)
+        self.vbase = np.cumsum([0] + [len(o.mesh.vertices) for o in sc.objects])
+        self.rest_normals = np.concatenate([np.c_[o.mesh.normals, np.zeros(len(o.mesh.normals), np.float32)]
+                                            for o in sc.objects]).astype(np.float32)
+        self._normals: dict[int, Any] = {}
+
+    def raycasting_scene(self, t: int):
+        sc = self.r.scene
+        fresh = sc._rc_cache is None or sc._rc_cache[0] != t
+        t0 = time.perf_counter()
+        rc = sc.raycasting_scene(t)
+        if fresh:
+            ms = (time.perf_counter() - t0) * 1e3
+            _timed(sc, t, "rc_build", ms)
+            self.r.gpu.timer.add_host("deform", ms)
+        return rc
+
+    def frame_normals(self, t: int):
+        d = self._normals.get(t)
+        if d is None:
+            sc = self.r.scene
+            t0 = time.perf_counter()
+            arr = self.rest_normals.copy()
+            for o in deforming(sc):
+                arr[self.vbase[o] : self.vbase[o + 1], :3] = normals(sc, o, t)
+            t1 = time.perf_counter()
+            d = self.r.gpu.to_device(arr)
+            self.r.gpu.queue.finish()
+            t2 = time.perf_counter()
+            _timed(sc, t, "upload", (t2 - t1) * 1e3)
+            self.r.gpu.timer.add_host("deform", (t2 - t0) * 1e3)
+            self._normals = {k: v for k, v in self._normals.items() if t - 8 <= k <= t + 8}
+            self._normals[t] = d
+        return d
+
+    def surface(self, t: int, inputs: list, p_obj, n_obj):
+        r = self.r
+        t0 = time.perf_counter()
+        frame = r.frame(t)  # builds the slot maps of frame t (timed as "maps")
+        r.gpu.timer.add_host("deform", (time.perf_counter() - t0) * 1e3)
+        return r.gpu.run_1d("surface", self.k_surface, p_obj.shape[0], *inputs, r.d_vertices, r.d_normals,
+                            r.d_triangles, r.d_tri_offset, self.d_bases, self.frame_normals(t), frame, p_obj, n_obj)
+
+
+def cost(scene) -> dict[str, Any]:
+    """Per-frame cost of the deforming meshes so far (median ms over the frames computed): vertex
+    positions, normals, their upload, the slot maps, the RaycastingScene rebuild, and their sum."""
+    import statistics
+
+    ms = getattr(scene, "_deform_ms", {})
+    out: dict[str, Any] = {
+        "objects": [scene.objects[o].name for o in deforming(scene)],
+        "vertices": int(sum(len(scene.objects[o].mesh.vertices) for o in deforming(scene))),
+        "triangles": int(sum(len(scene.objects[o].mesh.triangles) for o in deforming(scene))),
+        "slots": slot_count(scene),
+    }
+    per = {k: statistics.median(v.values()) for k, v in ms.items() if v}
+    out["ms_per_frame"] = dict(per, total=sum(per.values()))
+    return out
+
+
+# }}}
