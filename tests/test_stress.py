@@ -22,7 +22,7 @@ from workbench.groundtruth import GroundTruth
 from workbench.methods import make_method
 from workbench.render import Renderer
 
-CASES = ["camera_cut", "empty_frame", "fast_light", "fast_pan", "fast_sweep", "horizon", "leave_reenter",
+CASES = ["camera_cut", "empty_frame", "fast_light", "fast_pan", "fast_sweep", "gallop", "horizon", "leave_reenter",
          "light_switch", "magnify", "thin_wires"]
 CUT_SIZE = (64, 48)
 CUT_RECOVERY_FRAMES = 8  # measured: 6 at 64×48 with 64-sample ground truth (3 jittered, 4 taa)
@@ -40,7 +40,8 @@ def load(name: str):
 
 
 def test_stress_cases_present():
-    """The ten cases of the issue ship, each a small session measured on every frame."""
+    """The ten cases of the issue and the deforming gallop (issue 20) ship, each a small session
+    measured on every frame."""
     assert sorted(p.stem for p in stability.stress_sessions()) == CASES
     for name in CASES:
         s = load(name)

@@ -177,6 +177,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         from workbench.stability import summary_lines
 
         print("\n".join(summary_lines(summary)))
+        if "deforming" in summary:  # workbench/deform.py: the deforming meshes' cost per frame
+            c = summary["deforming"]
+            print(f"deforming meshes: {c['vertices']} vertices, {c['triangles']} triangles; per frame (ms, median): "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in c["ms_per_frame"].items()))
         print(f"wrote {out}/summary.json, frames.csv, side_by_side.png, psnr.png"
               + (", stability.png" if summary.get("events") else ""))
     return 0

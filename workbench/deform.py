@@ -287,7 +287,10 @@ def _cache(scene) -> dict:
 
 
 def _timed(scene, t: float, what: str, ms: float) -> None:
-    scene._deform_ms.setdefault(what, {})[t] = scene._deform_ms.setdefault(what, {}).get(t, 0.0) + ms
+    """One measurement of one step for frame t (each step runs once per frame and scene, the
+    RaycastingScene rebuild and the upload once per frame and renderer)."""
+    _cache(scene)
+    scene._deform_ms.setdefault(what, []).append(ms)
 
 
 def positions(scene, o: int, t: float) -> np.ndarray:
@@ -475,7 +478,7 @@ def cost(scene) -> dict[str, Any]:
         "triangles": int(sum(len(scene.objects[o].mesh.triangles) for o in deforming(scene))),
         "slots": slot_count(scene),
     }
-    per = {k: statistics.median(v.values()) for k, v in ms.items() if v}
+    per = {k: statistics.median(v) for k, v in ms.items() if v}
     out["ms_per_frame"] = dict(per, total=sum(per.values()))
     return out
 

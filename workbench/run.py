@@ -23,7 +23,7 @@ from typing import Any, Callable
 import numpy as np
 from tqdm import tqdm
 
-from workbench import flip, metrics, stability
+from workbench import deform, flip, metrics, stability
 from workbench.errors import WorkbenchError
 from workbench.groundtruth import GroundTruth
 from workbench.methods import FrameOutput, Method, make_method
@@ -89,6 +89,8 @@ class RunResult:
         }
         events = stability.scene_events(s.scene, s.frame_range)
         out["events"] = [{"frame": e.frame, "kind": e.kind} for e in events]
+        if deform.deforming(s.scene):  # what the deforming meshes cost per frame (workbench/deform.py)
+            out["deforming"] = deform.cost(s.scene)
         if self.jittered_sweep is not None:
             out["jittered_sweep"] = {f"{a:g}": p for a, p in self.jittered_sweep.items()}
         params = {label: p for label, _, p in self.settings} if self.settings else s.params

@@ -30,6 +30,10 @@ happens that a method must recover from (kinds: EVENT_KINDS). The stability meas
 (workbench/stability.py) also derive events from the scene itself: a camera `cut` at its
 `at_frame`, a light's `switch_on_frame`.
 
+Deforming meshes (workbench/deform.py): `mesh = "horse_*.ply"`-style key-frame sequences
+(`key_frames`, `cycle`) or `deform = { type = "gallop" | "wave", ... }`; each deforming triangle
+is one more "slot" in the frame record, so reprojection follows the vertices exactly.
+
 Meshes are read with Open3D; everything about frame t (cameras, transforms, lights) is a pure
 function of the file and t. A scene's shading "changes over time" when a light or an object
 moves, or a view-dependent material is seen by a moving camera; only then does the amortized
