@@ -329,26 +329,30 @@ def normals(scene, o: int, t: float) -> np.ndarray:
     return c[key]
 
 
-def triangle_maps(rest: np.ndarray, tris: np.ndarray, now: np.ndarray, m: np.ndarray) -> np.ndarray:
+def _basis(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per triangle the columns (e1, e2, n/√|n|) and |n| (n = e1 × e2)."""
+    e1, e2 = b - a, c - a
+    n = np.cross(e1, e2)
+    ln = np.linalg.norm(n, axis=1)
+    return np.stack([e1, e2, n / np.sqrt(np.where(ln > 0, ln, 1.0))[:, None]], axis=-1), ln
+
+
+def triangle_maps(rest: np.ndarray, tris: np.ndarray, now: np.ndarray, m: np.ndarray,
+                  rest_inv: np.ndarray | None = None) -> np.ndarray:
     """(F, 4, 4) float64: per triangle, rest object space -> world at a frame whose vertices are
     `now` (object space) and whose object transform is m: the affine map taking the rest triangle
     (v0, v1, v2, and v0 + n/√|n|) onto the triangle now (the same, with its own normal). Exact for
-    every point of the triangle; a triangle collapsed to a line or a point moves by its centroid."""
+    every point of the triangle; a triangle collapsed to a line or a point moves by its centroid.
+    `rest_inv`: the inverses of the rest bases (_basis), when the caller keeps them."""
     r0, r1, r2 = (rest[tris[:, i]] for i in range(3))
     d0, d1, d2 = (now[tris[:, i]] for i in range(3))
-
-    def basis(a, b, c):
-        e1, e2 = b - a, c - a
-        n = np.cross(e1, e2)
-        ln = np.linalg.norm(n, axis=1)
-        return np.stack([e1, e2, n / np.sqrt(np.where(ln > 0, ln, 1.0))[:, None]], axis=-1), ln
-
-    br, _ = basis(r0, r1, r2)
-    bd, ld = basis(d0, d1, d2)
+    if rest_inv is None:
+        rest_inv = np.linalg.inv(_basis(r0, r1, r2)[0])
+    bd, ld = _basis(d0, d1, d2)
     scale = max(1.0, float(np.abs(now).max()))
     ok = ld > 1e-12 * scale * scale
-    a = np.broadcast_to(np.eye(3), br.shape).copy()
-    a[ok] = bd[ok] @ np.linalg.inv(br[ok])
+    a = np.matmul(bd, rest_inv)
+    a[~ok] = np.eye(3)
     tr = d0 - np.einsum("fij,fj->fi", a, r0)
     tr[~ok] = ((d0 + d1 + d2) - (r0 + r1 + r2))[~ok] / 3.0
     out = np.zeros((len(tris), 4, 4))
@@ -356,6 +360,18 @@ def triangle_maps(rest: np.ndarray, tris: np.ndarray, now: np.ndarray, m: np.nda
     out[:, :3, 3] = tr @ m[:3, :3].T + m[:3, 3]
     out[:, 3, 3] = 1.0
     return out
+
+
+def _rest(scene, o: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rest vertices float64, inverses of the rest triangles' bases) of object o, kept."""
+    c = _cache(scene)
+    key = ("rest", o)
+    if key not in c:
+        obj = scene.objects[o]
+        v = obj.mesh.vertices.astype(np.float64)
+        f = obj.mesh.triangles
+        c[key] = (v, np.linalg.inv(_basis(v[f[:, 0]], v[f[:, 1]], v[f[:, 2]])[0]))
+    return c[key]
 
 
 def slot_transforms(scene, t: float) -> np.ndarray:
@@ -367,8 +383,9 @@ def slot_transforms(scene, t: float) -> np.ndarray:
         parts = []
         for o in deforming(scene):
             obj = scene.objects[o]
-            parts.append(triangle_maps(obj.mesh.vertices.astype(np.float64), obj.mesh.triangles,
-                                       positions(scene, o, t), scene.object_to_world(o, t)))
+            rest, rest_inv = _rest(scene, o)
+            parts.append(triangle_maps(rest, obj.mesh.triangles, positions(scene, o, t), scene.object_to_world(o, t),
+                                       rest_inv))
         maps = np.concatenate(parts) if parts else np.zeros((0, 4, 4))
         maps.flags.writeable = False
         c[key] = maps
@@ -380,7 +397,10 @@ def slot_rows(scene, t: float) -> np.ndarray:
     """Frame-record rows of the slots (FRAME_LAYOUT's per-object layout: object->world 3×4, then
     world->object 3×4), float64."""
     maps = slot_transforms(scene, t)
-    rows = np.concatenate([maps[:, :3], np.linalg.inv(maps)[:, :3]], axis=1)  # (S, 6, 4)
+    inv = np.empty_like(maps[:, :3])  # the inverse affine map: [A⁻¹ | −A⁻¹ t]
+    inv[:, :, :3] = np.linalg.inv(maps[:, :3, :3])
+    inv[:, :, 3] = -np.einsum("fij,fj->fi", inv[:, :, :3], maps[:, :3, 3])
+    rows = np.concatenate([maps[:, :3], inv], axis=1)  # (S, 6, 4)
     return rows.reshape(-1, 4)
 
 
@@ -434,6 +454,11 @@ class RendererState:
         t0 = time.perf_counter()
         rc = sc.raycasting_scene(t)
         if fresh:
+            # Embree builds its BVH at the first cast: one ray here, so that the rebuild is timed
+            # as such (rigid scenes pay it inside their first "raycast" of the frame).
+            import open3d as o3d
+
+            rc.cast_rays(o3d.core.Tensor(np.array([[0, 0, 0, 0, 0, 1]], np.float32)))
             ms = (time.perf_counter() - t0) * 1e3
             _timed(sc, t, "rc_build", ms)
             self.r.gpu.timer.add_host("deform", ms)

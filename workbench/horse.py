@@ -102,20 +102,17 @@ TUBES = {
 
 
 def _curve(joints: np.ndarray, per: int) -> tuple[np.ndarray, np.ndarray]:
-    """Centripetal-free (uniform) Catmull-Rom through the joints: points and unit tangents, `per`
-    rings per segment plus the last joint."""
+    """Uniform Catmull-Rom through the joints: points and unit tangents, `per` rings per segment
+    plus the last joint."""
     ext = np.vstack([2 * joints[0] - joints[1], joints, 2 * joints[-1] - joints[-2]])
-    pts, tans = [], []
-    for i in range(len(joints) - 1):
-        p0, p1, p2, p3 = ext[i], ext[i + 1], ext[i + 2], ext[i + 3]
-        for k in range(per + (1 if i == len(joints) - 2 else 0)):
-            u = k / per
-            pts.append(0.5 * ((2 * p1) + (-p0 + p2) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u * u
-                              + (-p0 + 3 * p1 - 3 * p2 + p3) * u ** 3))
-            tans.append(0.5 * ((-p0 + p2) + 2 * (2 * p0 - 5 * p1 + 4 * p2 - p3) * u
-                               + 3 * (-p0 + 3 * p1 - 3 * p2 + p3) * u * u))
-    tans = np.array(tans)
-    return np.array(pts), tans / np.linalg.norm(tans, axis=1, keepdims=True)
+    n_seg = len(joints) - 1
+    seg = np.minimum(np.arange(n_seg * per + 1) // per, n_seg - 1)
+    u = (np.arange(n_seg * per + 1) - seg * per)[:, None] / per  # the last ring: u = 1 of the last segment
+    p0, p1, p2, p3 = ext[seg], ext[seg + 1], ext[seg + 2], ext[seg + 3]
+    a, b, c = -p0 + p2, 2 * p0 - 5 * p1 + 4 * p2 - p3, -p0 + 3 * p1 - 3 * p2 + p3
+    pts = 0.5 * (2 * p1 + a * u + b * u * u + c * u ** 3)
+    tans = 0.5 * (a + 2 * b * u + 3 * c * u * u)
+    return pts, tans / np.linalg.norm(tans, axis=1, keepdims=True)
 
 
 def _radii(radii: list, per: int) -> np.ndarray:
