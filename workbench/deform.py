@@ -215,7 +215,8 @@ def load_object_mesh(ot: Table, base: Path | None):
     from workbench.scene import load_mesh
 
     spec = ot.str("mesh")
-    keyed = any(c in spec for c in "*?[")
+    literal = Path(spec) if Path(spec).is_absolute() or base is None else base / spec
+    keyed = any(c in spec for c in "*?[") and not literal.exists()  # a file named so is that file
     for k in ("key_frames", "cycle"):
         if ot.has(k) and not keyed:
             raise WorkbenchError("needs a key-frame mesh pattern in 'mesh' (e.g. \"horse_*.ply\")", file=ot.file,
