@@ -214,6 +214,36 @@ def test_self_occluding_fold_fails_the_depth_test(gpu, tmp_path):
     assert fail[hidden].mean() > 0.95 and fail[shown & inner & (x_rest < 0.8)].mean() < 0.05
 
 
+def test_triangle_maps_are_exact_and_invertible():
+    """Each slot's map takes every point of its rest triangle to the point with the same barycentrics
+    on the triangle now (rotated, stretched, sheared, moved by the object), its world->object rows
+    invert it, and a triangle collapsed to a line still gets a finite, invertible map."""
+    rng = np.random.default_rng(3)
+    rest = rng.normal(size=(30, 3))
+    tris = np.array([[3 * i, 3 * i + 1, 3 * i + 2] for i in range(10)])
+    now = rest @ rng.normal(size=(3, 3)).T * 0.7 + rng.normal(size=(30, 3)) * 0.2
+    now[27:30] = [[0, 0, 0], [1, 1, 1], [2, 2, 2]]  # the last triangle collapses onto a line
+    m = np.eye(4)
+    m[:3, :3] = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]]) * 1.5
+    m[:3, 3] = [1, 2, 3]
+    maps = deform.triangle_maps(rest, tris, now, m)
+    uv = rng.uniform(0, 0.5, (10, 2))
+    p_rest = ref.surface_point(rest, tris, np.arange(10), uv)
+    p_now = ref.surface_point(now, tris, np.arange(10), uv) @ m[:3, :3].T + m[:3, 3]
+    got = np.einsum("fij,fj->fi", maps[:, :3, :3], p_rest) + maps[:, :3, 3]
+    np.testing.assert_allclose(got[:9], p_now[:9], atol=1e-9)
+    assert np.all(np.isfinite(maps)) and np.all(np.abs(np.linalg.det(maps[:, :3, :3])) > 1e-6)
+    c_rest, c_now = rest[27:30].mean(0), now[27:30].mean(0) @ m[:3, :3].T + m[:3, 3]
+    np.testing.assert_allclose(maps[9, :3, :3] @ c_rest + maps[9, :3, 3], c_now, atol=1e-9)  # collapsed: its centroid
+
+    # The frame record's slot rows: world->object times object->world is the identity.
+    sc = make_scene([WAVE_BALL])
+    rows = deform.slot_rows(sc, 3).reshape(-1, 6, 4)
+    fwd = np.concatenate([rows[:, :3], np.tile([0, 0, 0, 1.0], (len(rows), 1, 1))], axis=1)
+    inv = np.concatenate([rows[:, 3:], np.tile([0, 0, 0, 1.0], (len(rows), 1, 1))], axis=1)
+    np.testing.assert_allclose(inv @ fwd, np.broadcast_to(np.eye(4), fwd.shape), atol=1e-9)
+
+
 # }}}
 
 # {{{ every reprojecting method follows the deformation
