@@ -936,9 +936,10 @@ class Scene:
         rc = o3d.t.geometry.RaycastingScene()
         for o, obj in enumerate(self.objects):
             m = self.object_to_world(o, t)
-            vw = (obj.mesh.vertices.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
-            if obj.deform is not None:
+            if obj.deform is not None:  # the vertices at frame t (workbench/deform.py)
                 vw = deform.world_vertices(self, o, t)
+            else:
+                vw = (obj.mesh.vertices.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
             gid = rc.add_triangles(o3d.core.Tensor(vw), o3d.core.Tensor(obj.mesh.triangles.astype(np.uint32)))
             assert gid == o, "Open3D geometry ids are expected in insertion order"
         self._rc_cache = (t, rc)
