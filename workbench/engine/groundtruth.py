@@ -39,13 +39,14 @@ def cache_dir() -> Path:
 
 # The kernels a ground-truth frame runs; what they include is followed (a change to any method's
 # own passes keeps the cache).
-GT_KERNELS = ("surface.cl", "shade.cl", "accumulate.cl")
+GT_KERNELS = ("surface.cl", "shade.cl", "accumulate.cl", "deform/surface.cl")
 ENGINE_DIR = Path(__file__).resolve().parent
 CORE_DIR = ENGINE_DIR.parent / "core"
 # The host code a sample goes through: camera and object motion, the rays (render.py), the random
 # offsets, the scene, its meshes and materials as loaded, and the program build (gpu/context.py).
 HOST_SOURCES = tuple(ENGINE_DIR / f for f in ("groundtruth.py", "rng.py", "render.py")) + tuple(
-    CORE_DIR / f for f in ("motion.py", "scene.py", "schema.py", "materials.py", "user_shaders.py")) + (
+    CORE_DIR / f for f in ("motion.py", "scene.py", "schema.py", "materials.py", "user_shaders.py", "deform.py",
+                           "horse.py")) + (
     Path(gpu_context.__file__).resolve(),)
 _INCLUDE = re.compile(rb'^\s*#\s*include\s*[<"]([^">]+)[">]', re.M)
 

@@ -19,10 +19,11 @@ import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
 
-from workbench.core import user_shaders
+from workbench.core import deform, user_shaders
 from workbench.core.materials import material_defines
 from workbench.core.scene import FRAME_LAYOUT, Scene
 from workbench.core.schema import check_size
+from workbench.engine.deforming import DeformingSurfaces
 from workbench.gpu import guard
 from workbench.gpu.context import GpuContext, GpuError, default_context
 from workbench.gpu.launch import Pass
@@ -87,6 +88,8 @@ class Renderer:
             raise bad from None
         self.rays_pass = Pass(g, "rays.cl", "rays", self.defines)
         self.no_static = g.zeros((1, 4), np.float32)  # rw_static of a shade launch without STATIC_OUT (never written)
+        # Deforming meshes: per-triangle slots, the frame's normals, pass "surface_deform".
+        self._deform = DeformingSurfaces(self) if deform.deforming(scene) else None
         self._no_items = g.zeros((1,), np.int32)  # r_items of a frame-mode "rays" launch (never read)
         self._ray_store: np.ndarray | None = None
         self._ray_buffer: cl.Buffer | None = None  # USE_HOST_PTR over the whole _ray_store, made with it
@@ -203,7 +206,7 @@ class Renderer:
         """Open3D cast of (n, 6) rays at frame t, then the surface pass; host time since t0 is "raycast"."""
         import open3d as o3d
 
-        rc = self.scene.raycasting_scene(t)
+        rc = self.scene.raycasting_scene(t) if self._deform is None else self._deform.raycasting_scene(t)
         hit = rc.cast_rays(o3d.core.Tensor.from_numpy(rays))
         # t_hit is inf on a miss; "surface" never reads it there (it keys misses on the geometry id).
         hits = [np.ascontiguousarray(hit[name].numpy(), dtype)
@@ -220,11 +223,14 @@ class Renderer:
         # buffer is the host memory itself. That memory must outlive the queued kernel, whoever
         # drops the Surface: it is held with the kernel's event until the event completes.
         inputs = [cl.Buffer(g.ctx, cl.mem_flags.READ_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=a) for a in hits]
-        geometry_id, primitive_id, uv, t_hit = inputs
-        ev = self.surface_pass.over(n, r_geometry_id=geometry_id, r_primitive_id=primitive_id, r_uv=uv,
-                                    r_t_hit=t_hit, r_vertices=self.d_vertices, r_normals=self.d_normals,
-                                    r_triangles=self.d_triangles, r_tri_offset=self.d_tri_offset, rw_p_obj=p_obj,
-                                    rw_n_obj=n_obj)
+        if self._deform is None:
+            geometry_id, primitive_id, uv, t_hit = inputs
+            ev = self.surface_pass.over(n, r_geometry_id=geometry_id, r_primitive_id=primitive_id, r_uv=uv,
+                                        r_t_hit=t_hit, r_vertices=self.d_vertices, r_normals=self.d_normals,
+                                        r_triangles=self.d_triangles, r_tri_offset=self.d_tri_offset, rw_p_obj=p_obj,
+                                        rw_n_obj=n_obj)
+        else:
+            ev = self._deform.surface(t, inputs, p_obj, n_obj)
         done = cl.command_execution_status.COMPLETE
         self._in_flight = [(e, k) for e, k in self._in_flight if e.command_execution_status != done]
         self._in_flight.append((ev, (hit, hits, inputs)))

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from workbench.analysis.stability import method_summary, scene_events
+from workbench.core import deform
 
 if TYPE_CHECKING:
     from workbench.engine.session import Session
@@ -77,6 +78,8 @@ class RunResult:
         }
         events = scene_events(s.scene, s.frame_range)
         out["events"] = [{"frame": e.frame, "kind": e.kind} for e in events]
+        if deform.deforming(s.scene):  # what the deforming meshes cost per frame (workbench/core/deform.py)
+            out["deforming"] = deform.cost(s.scene)
         if self.jittered_sweep is not None:
             out["jittered_sweep"] = {f"{a:g}": p for a, p in self.jittered_sweep.items()}
         params = ({label: p for label, _, p in self.settings} if self.settings
