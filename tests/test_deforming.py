@@ -1,4 +1,4 @@
-"""Deforming meshes (workbench/deform.py, issue 20): the two animation forms of the scene format,
+"""Deforming meshes (workbench/core/deform.py, issue 20): the two animation forms of the scene format,
 exact reprojection of a deforming surface against the NumPy reference (tests/reference/deform.py),
 a self-occluding fold failing the depth test, every reprojecting method following a deformation as
 it follows the same motion made rigid, and bad input (one line, exit 2, nothing written)."""

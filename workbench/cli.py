@@ -171,7 +171,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         from workbench.analysis.stability import summary_lines
 
         print("\n".join(summary_lines(summary)))
-        if "deforming" in summary:  # workbench/deform.py: the deforming meshes' cost per frame
+        if "deforming" in summary:  # workbench/core/deform.py: the deforming meshes' cost per frame
             c = summary["deforming"]
             print(f"deforming meshes: {c['vertices']} vertices, {c['triangles']} triangles; per frame (ms, median): "
                   + ", ".join(f"{k} {v:.2f}" for k, v in c["ms_per_frame"].items()))

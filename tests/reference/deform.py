@@ -1,4 +1,4 @@
-"""NumPy reference of exact reprojection on deforming meshes (workbench/deform.py; SPEC §4), float64.
+"""NumPy reference of exact reprojection on deforming meshes (workbench/core/deform.py; SPEC §4), float64.
 
 A ray hit at frame t on a deforming object gives (object o, triangle f, barycentrics (u, v)). The
 same surface point at frame τ is (1 − u − v)·V_f0(τ) + u·V_f1(τ) + v·V_f2(τ), the vertices V(τ)

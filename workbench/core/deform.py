@@ -9,7 +9,7 @@ Two forms in a scene's `[[objects]]`:
       cycle = 18                 # optional: repeat every 18 frames (the last key blends into the first)
 
 - a deformation defined in the scene, `deform = { type = ..., ... }`:
-  `gallop` (the generated `mesh = "horse"`, workbench/horse.py: `period`, `swing_deg`, `knee_deg`,
+  `gallop` (the generated `mesh = "horse"`, workbench/core/horse.py: `period`, `swing_deg`, `knee_deg`,
   `bob`, `pitch_deg`) and `wave` (any mesh: p += amplitude·sin(2π(p·direction/wavelength −
   t/period))·axis, `amplitude`, `wavelength`, `period`, `direction`, `axis`).
 

@@ -6,7 +6,7 @@ Catmull-Rom curve through its joints, with domed caps. Posing moves the joints (
 the legs, the body's bob and pitch, the neck's nod, the tail's swing) and sweeps the same rings
 again: one topology, vertices that move, and the legs bend smoothly at their joints (a real
 deformation, not rigid parts). `mesh = "horse"` in a scene is the standing pose; `deform = { type =
-"gallop" }` animates it (workbench/deform.py).
+"gallop" }` animates it (workbench/core/deform.py).
 
 The gallop is a transverse gallop (footfalls back left, back right, front left, front right, then
 a moment of suspension): each leg swings about its hip as A·cos(2πφ) and flexes its knee while it

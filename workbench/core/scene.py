@@ -30,7 +30,7 @@ happens that a method must recover from (kinds: EVENT_KINDS). The stability meas
 (workbench/experiments/stability.py) also derive events from the scene itself: a camera `cut` at its
 `at_frame`, a light's `switch_on_frame`.
 
-Deforming meshes (workbench/deform.py): `mesh = "horse_*.ply"`-style key-frame sequences
+Deforming meshes (workbench/core/deform.py): `mesh = "horse_*.ply"`-style key-frame sequences
 (`key_frames`, `cycle`) or `deform = { type = "gallop" | "wave", ... }`; each deforming triangle
 is one more "slot" in the frame record, so reprojection follows the vertices exactly.
 
@@ -119,7 +119,7 @@ class SceneObject:
     rest: np.ndarray  # 4×4 object->world at rest
     motion: Motion
     user: MaterialInfo | None = None  # a user shader's (material is then its file, "stripes.cl")
-    deform: Any = None  # a deforming mesh's vertex animation (workbench/deform.py), None: rigid
+    deform: Any = None  # a deforming mesh's vertex animation (workbench/core/deform.py), None: rigid
 
     @property
     def info(self) -> MaterialInfo:
@@ -377,7 +377,7 @@ class Scene:
         rc = o3d.t.geometry.RaycastingScene()
         for o, obj in enumerate(self.objects):
             m = self.object_to_world(o, t)
-            if obj.deform is not None:  # the vertices at frame t (workbench/deform.py)
+            if obj.deform is not None:  # the vertices at frame t (workbench/core/deform.py)
                 vw = deform.world_vertices(self, o, t)
             else:
                 vw = (obj.mesh.vertices.astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
