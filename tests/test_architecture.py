@@ -8,6 +8,7 @@ the installed package nests them, so the package is staged the way pyproject.tom
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -18,6 +19,15 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
+LINT_IMPORTS = [sys.executable, "-c", "import sys; from importlinter.cli import lint_imports_command as c; "
+                "sys.exit(c())"]
+
+
+def ruff() -> str:
+    """This venv's ruff (installed with the test extras), else the one on PATH."""
+    found = shutil.which("ruff", path=os.pathsep.join([str(BIN), os.environ.get("PATH", "")]))
+    assert found, "ruff is not installed (pip install -e '.[test]')"
+    return found
 
 
 def stage(dest: Path) -> Path:
@@ -42,8 +52,8 @@ def test_layer_contracts(staged):
     """lint-imports: every contract in pyproject.toml is kept (layers; only the engine imports the
     OpenCL backend; only the GUI's views, controls and window import VTK or Qt)."""
     shutil.copy2(ROOT / "pyproject.toml", staged / "pyproject.toml")
-    p = subprocess.run([str(BIN / "lint-imports"), "--no-cache"], cwd=staged, capture_output=True, text=True,
-                       env={"PYTHONPATH": str(staged), "PATH": str(BIN)})
+    p = subprocess.run([*LINT_IMPORTS, "--no-cache"], cwd=staged, capture_output=True, text=True,
+                       env={"PYTHONPATH": str(staged)})
     assert p.returncode == 0, p.stdout + p.stderr
     kept = [ln for ln in p.stdout.splitlines() if ln.rstrip().endswith("KEPT")]
     assert len(kept) >= 3, p.stdout
@@ -55,8 +65,8 @@ def test_contracts_can_fail(staged, tmp_path):
     shutil.copytree(staged, bad)
     f = bad / "workbench" / "core" / "motion.py"
     f.write_text(f.read_text() + "\nfrom workbench.engine import render  # noqa\n")
-    p = subprocess.run([str(BIN / "lint-imports"), "--no-cache"], cwd=bad, capture_output=True, text=True,
-                       env={"PYTHONPATH": str(bad), "PATH": str(BIN)})
+    p = subprocess.run([*LINT_IMPORTS, "--no-cache"], cwd=bad, capture_output=True, text=True,
+                       env={"PYTHONPATH": str(bad)})
     assert p.returncode != 0 and "BROKEN" in p.stdout, p.stdout
 
 
@@ -118,5 +128,5 @@ def test_cycle_check_can_fail(staged, tmp_path):
 
 
 def test_ruff_clean():
-    p = subprocess.run([str(BIN / "ruff"), "check", "--no-cache", "."], cwd=ROOT, capture_output=True, text=True)
+    p = subprocess.run([ruff(), "check", "--no-cache", "."], cwd=ROOT, capture_output=True, text=True)
     assert p.returncode == 0, p.stdout + p.stderr

@@ -57,7 +57,6 @@ def test_run_reports_flip_temporal_error_and_lag(recorded):
     estimator; replay reports the same numbers from the recording alone."""
     from workbench.analysis import metrics
     from workbench.analysis.flip import flip
-    from workbench.experiments import figures
 
     d, rec = recorded
     summary = json.loads((d / "out" / "summary.json").read_text())
@@ -76,7 +75,8 @@ def test_run_reports_flip_temporal_error_and_lag(recorded):
         assert float(rows[(key, 4)]["flip"]) == pytest.approx(flip(gt[4], now), rel=1e-5)
         assert float(rows[(key, 4)]["temporal_error"]) == pytest.approx(
             metrics.flicker(gt[3], gt[4], prev, now), rel=1e-5)
-        assert float(rows[(key, 4)]["lag_frames"]) == pytest.approx(figures._lag_frames(now, gt[4], gt[3]), rel=1e-5)
+        assert float(rows[(key, 4)]["lag_frames"]) == pytest.approx(
+            metrics.lag_frames(now, gt[4], gt[3]), rel=1e-5)  # the estimator Fig. 10 plots (figures/sweep.py)
         assert rows[(key, 0)]["temporal_error"] == "" and rows[(key, 1)]["flip"] == ""
     assert flip(gt[4], gt[4]) == 0
     assert main(["replay", str(rec.path), "--out", str(d / "replayed"), "--quiet"]) == 0

@@ -257,7 +257,7 @@ def load_object_mesh(ot: Table, base: Path | None):
 
 
 def deforming(scene) -> list[int]:
-    return [o for o, obj in enumerate(scene.objects) if getattr(obj, "deform", None) is not None]
+    return [o for o, obj in enumerate(getattr(scene, "objects", ())) if getattr(obj, "deform", None) is not None]
 
 
 def slot_bases(scene) -> np.ndarray:
