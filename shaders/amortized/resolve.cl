@@ -17,7 +17,9 @@
 // params have_history, beta (weight of f_t where the history is used), depth_tol. At a silhouette
 //        the history mixes both sides by design, so its depth is tested against the range of the
 //        3×3 samples' depths, not one depth; the colour clip rejects the rest.
-// One pixel per work-item, global size (width, height).
+// Global size (ceil(width / 8), height): one work-item does 8 consecutive pixels of a row. The
+// unstable test is a bit mask over the 3×10 fail bytes around them; only unstable pixels (a few
+// per cent: silhouettes) run the per-pixel history path, the rest copy f_t and write the history.
 
 #include "common/frame.cl"
 #include "common/fetch.cl"
@@ -35,71 +37,92 @@ inline float3 center_in_prev(__global const float4* fr_now, __global const float
 
 inline float3 load_rgb(__global const float* c, int p) { return (float3)(c[3 * p], c[3 * p + 1], c[3 * p + 2]); }
 
+
+// The per-pixel path (unstable pixels): the history at x_prev, depth-tested, clipped, blended.
+inline float3 resolve_px(__global const float* r_color, __global const float4* r_p_sample,
+                         __global const float4* r_n_sample, __global const float4* r_frame_now,
+                         __global const float4* r_frame_prev, __global const half* r_history, int width,
+                         int height, float beta, float depth_tol, int x, int y, float3 f, float4 P) {
+    int o = (int)P.w;
+    float3 out = f;
+    float2 xc = (float2)(x + 0.5f, y + 0.5f);
+    float3 sp;
+    if (o >= 0) {
+        sp = center_in_prev(r_frame_now, r_frame_prev, o, P.xyz, xc);
+    } else {  // background: the direction's point far away
+        float3 far = r_frame_now[FR_EYE].xyz + 1e4f * ray_dir(r_frame_now, xc);
+        sp = world_to_screen(r_frame_prev, far);
+    }
+    if (in_frustum(sp, width, height)) {
+        // Catmull-Rom, not bilinear: a history resampled every frame by fractional motion
+        // (a slow orbit) blurs under a bilinear fetch (TAA's reason too).
+        float md, dh;
+        float3 hrgb = history_catmull_rom(r_history, width, height, sp.xy - 0.5f, &dh, &md);
+        // The history must show a surface that is still here: its depth within the depth range
+        // of this frame's 3×3 samples (a silhouette's two sides; not an occluder that moved on).
+        float dlo = DEPTH_MAX, dhi = 0.0f;
+        for (int dy = -1; dy <= 1; ++dy)
+            for (int dx = -1; dx <= 1; ++dx) {
+                int q = clamp(y + dy, 0, height - 1) * width + clamp(x + dx, 0, width - 1);
+                float dq = r_p_sample[q].w >= 0.0f ? r_n_sample[q].w : DEPTH_MAX;
+                dlo = fmin(dlo, dq);
+                dhi = fmax(dhi, dq);
+            }
+        if (md > 0.0f && dh >= dlo * (1.0f - depth_tol) && dh <= dhi * (1.0f + depth_tol)) {
+            // Clip the history to the 3×3 box of this frame's outputs (the edge's two sides);
+            // a disoccluded or changed history falls outside it (Karis 2014).
+            float3 lo = f, hi = f;
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dx = -1; dx <= 1; ++dx) {
+                    int xx = clamp(x + dx, 0, width - 1), yy = clamp(y + dy, 0, height - 1);
+                    float3 c = load_rgb(r_color, yy * width + xx);
+                    lo = fmin(lo, c);
+                    hi = fmax(hi, c);
+                }
+            float3 hist = clamp(hrgb, lo, hi);
+            // Moving edges keep less history (the usual TAA feedback by speed): a history that
+            // moved 1/MOTION_FADE px or more is not used; a still one gets weight 1 - beta.
+            float2 mv = sp.xy - xc;
+            float b = fmin(1.0f, beta + MOTION_FADE * sqrt(mv.x * mv.x + mv.y * mv.y));
+            out = b * f + (1.0f - b) * hist;
+        }
+    }
+    return out;
+}
+
+#define NL 8
+
 __kernel void resolve(__global const float* r_color, __global const uchar* r_fail,
                       __global const float4* r_p_sample, __global const float4* r_n_sample,
                       __global const float4* r_frame_now, __global const float4* r_frame_prev,
                       __global const half* r_history, int width, int height, int have_history, float beta,
                       float depth_tol, __global half* rw_history, __global float* rw_color_out) {
-    int x = get_global_id(0), y = get_global_id(1);
-    if (x >= width || y >= height) return;
-    int p = y * width + x;
-    float3 f = load_rgb(r_color, p);
-    float4 P = r_p_sample[p];
-    int o = (int)P.w;
-    float3 out = f;
-    // Unstable: a buffer of this pixel or of a neighbour failed (silhouettes, disocclusion).
-    int unstable = 0;
-    for (int dy = -1; dy <= 1; ++dy)
-        for (int dx = -1; dx <= 1; ++dx) {
-            int xx = clamp(x + dx, 0, width - 1), yy = clamp(y + dy, 0, height - 1);
-            unstable |= r_fail[yy * width + xx] != 0;
-        }
-    if (have_history && unstable) {
-        float2 xc = (float2)(x + 0.5f, y + 0.5f);
-        float3 sp;
-        if (o >= 0) {
-            sp = center_in_prev(r_frame_now, r_frame_prev, o, P.xyz, xc);
-        } else {  // background: the direction's point far away
-            float3 far = r_frame_now[FR_EYE].xyz + 1e4f * ray_dir(r_frame_now, xc);
-            sp = world_to_screen(r_frame_prev, far);
-        }
-        if (in_frustum(sp, width, height)) {
-            // Catmull-Rom, not bilinear: a history resampled every frame by fractional motion
-            // (a slow orbit) blurs under a bilinear fetch (TAA's reason too).
-            float md, dh;
-            float3 hrgb = history_catmull_rom(r_history, width, height, sp.xy - 0.5f, &dh, &md);
-            // The history must show a surface that is still here: its depth within the depth range
-            // of this frame's 3×3 samples (a silhouette's two sides; not an occluder that moved on).
-            float dlo = DEPTH_MAX, dhi = 0.0f;
-            for (int dy = -1; dy <= 1; ++dy)
-                for (int dx = -1; dx <= 1; ++dx) {
-                    int q = clamp(y + dy, 0, height - 1) * width + clamp(x + dx, 0, width - 1);
-                    float dq = r_p_sample[q].w >= 0.0f ? r_n_sample[q].w : DEPTH_MAX;
-                    dlo = fmin(dlo, dq);
-                    dhi = fmax(dhi, dq);
-                }
-            if (md > 0.0f && dh >= dlo * (1.0f - depth_tol) && dh <= dhi * (1.0f + depth_tol)) {
-                // Clip the history to the 3×3 box of this frame's outputs (the edge's two sides);
-                // a disoccluded or changed history falls outside it (Karis 2014).
-                float3 lo = f, hi = f;
-                for (int dy = -1; dy <= 1; ++dy)
-                    for (int dx = -1; dx <= 1; ++dx) {
-                        int xx = clamp(x + dx, 0, width - 1), yy = clamp(y + dy, 0, height - 1);
-                        float3 c = load_rgb(r_color, yy * width + xx);
-                        lo = fmin(lo, c);
-                        hi = fmax(hi, c);
-                    }
-                float3 hist = clamp(hrgb, lo, hi);
-                // Moving edges keep less history (the usual TAA feedback by speed): a history that
-                // moved 1/MOTION_FADE px or more is not used; a still one gets weight 1 - beta.
-                float2 mv = sp.xy - (float2)(x + 0.5f, y + 0.5f);
-                float b = fmin(1.0f, beta + MOTION_FADE * sqrt(mv.x * mv.x + mv.y * mv.y));
-                out = b * f + (1.0f - b) * hist;
-            }
+    int xb = get_global_id(0) * NL, y = get_global_id(1);
+    if (xb >= width) return;
+    int nvalid = min(NL, width - xb);
+    // Unstable (a buffer of this pixel or of a neighbour failed: silhouettes, disocclusion), as
+    // bits: column xb - 1 + c (clamped) in bit c of `cols`, lane j sees bits j..j + 2.
+    uint cols = 0u;
+    if (have_history) {
+        int y0 = y > 0 ? y - 1 : 0, y2 = y < height - 1 ? y + 1 : height - 1;
+        for (int c = 0; c < NL + 2; ++c) {
+            int x = xb - 1 + c;
+            x = x < 0 ? 0 : (x > width - 1 ? width - 1 : x);
+            uint any = r_fail[y0 * width + x] | r_fail[y * width + x] | r_fail[y2 * width + x];
+            cols |= (any != 0u ? 1u : 0u) << c;
         }
     }
-    vstore_half4((float4)(out, o >= 0 ? r_n_sample[p].w : DEPTH_MAX), p, rw_history);  // a: the sample's depth
-    rw_color_out[3 * p] = out.x;
-    rw_color_out[3 * p + 1] = out.y;
-    rw_color_out[3 * p + 2] = out.z;
+    for (int j = 0; j < nvalid; ++j) {
+        int x = xb + j, p = y * width + x;
+        float3 f = (float3)(r_color[3 * p], r_color[3 * p + 1], r_color[3 * p + 2]);
+        float4 P = r_p_sample[p];
+        float3 out = f;
+        if ((cols >> j) & 7u)
+            out = resolve_px(r_color, r_p_sample, r_n_sample, r_frame_now, r_frame_prev, r_history, width, height,
+                             beta, depth_tol, x, y, f, P);
+        vstore_half4((float4)(out, (int)P.w >= 0 ? r_n_sample[p].w : DEPTH_MAX), p, rw_history);  // a: the sample's depth
+        rw_color_out[3 * p] = out.x;
+        rw_color_out[3 * p + 1] = out.y;
+        rw_color_out[3 * p + 2] = out.z;
+    }
 }

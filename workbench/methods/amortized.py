@@ -237,7 +237,7 @@ class AmortizedSupersampling(Method):
         color = self.color
         self.surface = surf_s  # the frame's sample surface (what "resolve" read; kept for tests and tools)
         if self.resolve:
-            g.run("resolve", g.kernel("amortized/resolve.cl", "resolve", defines), (w, h), self.color, self.fail,
+            g.run("resolve", g.kernel("amortized/resolve.cl", "resolve", defines), (-(-w // 8), h), self.color, self.fail,
                   surf_s.p_obj, surf_s.n_obj, frames, r.frame(self.last_t if have else t), self.history[0],
                   np.int32(w), np.int32(h), np.int32(have), np.float32(self.params["beta"]),
                   np.float32(self.params["depth_tol"]), self.history[1],
