@@ -172,6 +172,7 @@ typedef struct {
     float8 inv[9];      // world->object rows of the pixel's object (the normal's map, frame.cl normal_to_world)
     float8 flip;        // +1 / -1: light the side the camera sees (as pass "shade")
     float8 shininess;   // the material's exponent (MaterialInfo.shininess)
+    float8 l[3], h[3];   // unit vectors to the light and halfway to the eye at x_c (the same for all K)
     float3 eye, light, light_color;
     float ambient;
 #ifdef NATIVE
@@ -330,6 +331,40 @@ FM_INLINE uint finish_reconstruct8(int8 on, uint live, float8 md, float8* v, flo
 }
 
 #ifdef RELIGHT
+// materials.cl lighting_lanes split in two, in its order of operations (contraction off, as
+// there): the light and half vectors of the pixel, once for the K buffers (light_dirs8), then
+// each buffer's Blinn-Phong with them (lit8). The same bits as lighting_x8.
+#pragma OPENCL FP_CONTRACT OFF
+FM_INLINE void light_dirs8(float8 px, float8 py, float8 pz, float3 eye, float3 light_pos, float8* l, float8* h) {
+    float8 lx = light_pos.x - px, ly = light_pos.y - py, lz = light_pos.z - pz;
+    float8 rl = nz_rsqrt_x8(lx * lx + ly * ly + lz * lz);
+    lx = lx * rl; ly = ly * rl; lz = lz * rl;
+    float8 vx = eye.x - px, vy = eye.y - py, vz = eye.z - pz;
+    float8 rv = nz_rsqrt_x8(vx * vx + vy * vy + vz * vz);
+    vx = vx * rv; vy = vy * rv; vz = vz * rv;
+    float8 hx = lx + vx, hy = ly + vy, hz = lz + vz;
+    float8 rh = nz_rsqrt_x8(hx * hx + hy * hy + hz * hz);
+    l[0] = lx; l[1] = ly; l[2] = lz;
+    h[0] = hx * rh; h[1] = hy * rh; h[2] = hz * rh;
+}
+FM_INLINE void lit8(const Material_x8* m, float8 nwx, float8 nwy, float8 nwz, const float8* l, const float8* h,
+                    float3 light_color, float ambient, float8* rgb) {
+    float8 ndl = nwx * l[0] + nwy * l[1] + nwz * l[2];
+    float8 ndh = nwx * h[0] + nwy * h[1] + nwz * h[2];
+    float8 spec = ndl > 0.0f ? m->ks * nz_pow_x8(ndh, m->shininess) : (float8)(0.0f);
+    float8 diff = nz_max_x8(ndl, (float8)(0.0f));
+    rgb[0] = nz_clamp01_x8(m->ar * ambient + light_color.x * (m->ar * diff + spec));
+    rgb[1] = nz_clamp01_x8(m->ag * ambient + light_color.y * (m->ag * diff + spec));
+    rgb[2] = nz_clamp01_x8(m->ab * ambient + light_color.z * (m->ab * diff + spec));
+}
+// The world point of 8 object-space points of one object (g_affine3's order: rows m[0..2]).
+FM_INLINE void affine8(__global const float4* m, float8 x, float8 y, float8 z, float8* wx, float8* wy, float8* wz) {
+    *wx = m[0].x * x + m[0].y * y + m[0].z * z + m[0].w * 1.0f;
+    *wy = m[1].x * x + m[1].y * y + m[1].z * z + m[1].w * 1.0f;
+    *wz = m[2].x * x + m[2].y * y + m[2].z * z + m[2].w * 1.0f;
+}
+#pragma OPENCL FP_CONTRACT ON
+
 // L_t of a buffer's reconstructed static layer v (v[0..2] albedo, v[4..6] the mean of the bumped
 // object-space unit normals, v[7] ks; eq. 12 averages them like colours): pass "shade"'s lighting
 // at frame t. The mean of spread normals is shorter than 1; Toksvig (1994) widens the lobe to
@@ -350,8 +385,7 @@ FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb) {
     m.nx = nx; m.ny = ny; m.nz = nz;  // (unused by the lighting)
     m.shininess = s0 * f;
     m.ks = v[7] * (1.0f + m.shininess) / (1.0f + s0);
-    lighting_x8(&m, wx, wy, wz, c->px, c->py, c->pz, c->eye, c->light, c->light_color, c->ambient,
-                &rgb[0], &rgb[1], &rgb[2]);
+    lit8(&m, wx, wy, wz, c->l, c->h, c->light_color, c->ambient, rgb);
 }
 #endif
 
@@ -361,6 +395,9 @@ FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb) {
 #pragma OPENCL FP_CONTRACT OFF
 FM_INLINE float g_dot3(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 FM_INLINE float g_dot4(float4 a, float4 b) { return a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w; }
+FM_INLINE float8 g_dot8(float8 ax, float8 ay, float8 az, float8 bx, float8 by, float8 bz) {
+    return ax * bx + ay * by + az * bz;
+}
 #pragma OPENCL FP_CONTRACT ON
 
 FM_INLINE float3 g_affine3(__global const float4* m, float3 p) {
@@ -715,6 +752,19 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     {
         F8 wx, wy, wz, fl, sh, iv[9];
         float3 eye = fr_now[FR_EYE].xyz;
+        if (uniform) {  // one object: its matrices are scalars
+            __global const float4* m = fr_now + FR_OBJ + FR_OBJ_STRIDE * o0;
+            __global const float4* inv = m + 3;
+            affine8(m, lpx.v, lpy.v, lpz.v, &wx.v, &wy.v, &wz.v);
+#pragma unroll
+            for (int r = 0; r < 3; ++r) { iv[3 * r].v = inv[r].x; iv[3 * r + 1].v = inv[r].y; iv[3 * r + 2].v = inv[r].z; }
+            float8 ngx = inv[0].x * nx.v + inv[1].x * ny.v + inv[2].x * nz.v;
+            float8 ngy = inv[0].y * nx.v + inv[1].y * ny.v + inv[2].y * nz.v;
+            float8 ngz = inv[0].z * nx.v + inv[1].z * ny.v + inv[2].z * nz.v;
+            fl.v = g_dot8(ngx, ngy, ngz, eye.x - wx.v, eye.y - wy.v, eye.z - wz.v) < 0.0f ? (float8)(-1.0f)
+                                                                                          : (float8)(1.0f);
+            sh.v = r_shininess[o0];
+        } else
 #pragma unroll
         for (int j = 0; j < NL; ++j) {
             int o = (int)sw.s[j], os = o < 0 ? 0 : o;
@@ -735,6 +785,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         lctx.eye = eye; lctx.light = fr_now[FR_LIGHT].xyz;
         float4 lcw = fr_now[FR_LIGHT_COLOR];
         lctx.light_color = lcw.xyz; lctx.ambient = lcw.w;
+        light_dirs8(lctx.px, lctx.py, lctx.pz, eye, lctx.light, lctx.l, lctx.h);
 #ifdef NATIVE
         F8 sn[4];
 #pragma unroll
