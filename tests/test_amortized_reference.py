@@ -114,7 +114,8 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
     for t in range(frames):
         have = m.last_t is not None
         tau = list(m.tau)
-        state = ref.State(buffers=m.buffers.get().reshape(-1, n, 4).copy(),
+        packed = m.relight and not m.native
+        state = ref.State(buffers=ref.unpack_buffers(m.buffers.get(), n, packed),
                           n_prev=m.n_buf[0].get().copy() if have else np.zeros(n, np.uint8),
                           has_buffer=sum(1 << k for k in range(K) if tau[k] is not None),
                           ring=m.ring.get().copy() if m.dynamic else None)
@@ -143,7 +144,7 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
         got = dict(color=m.color.get().reshape(-1, 3).astype(np.float64), fail=fail,  # eq. 20, before "resolve"
                    evals=fo.evals.reshape(-1), n_next=fo.maps["N"].reshape(-1),
                    alpha=fo.maps["alpha"].reshape(-1).astype(np.float64),
-                   buffers=m.buffers.get().reshape(-1, n, 4).copy(), n_buf=m.n_buf[0].get().copy(),
+                   buffers=ref.unpack_buffers(m.buffers.get(), n, packed), n_buf=m.n_buf[0].get().copy(),
                    b_tilde=m.b_tilde.get().astype(np.float64), f_tilde=m.f_tilde.get().astype(np.float64),
                    eps_hat=fo.maps["residual"].reshape(-1).astype(np.float64) if m.dynamic else None,
                    ring=m.ring.get().copy() if m.dynamic else None)
@@ -283,7 +284,8 @@ def test_colour(frames):
 
 
 def test_buffers(frames):
-    """b_i(t) (eq. 12) within one half-float step off near-ties, its depth exactly; the other written buffers
+    """b_i(t) (eq. 12) within one half-float step off near-ties (relit normal + ks: one 12-bit step), its
+    depth exactly; the other written buffers
     untouched, and a buffer never written before filled from its adaptive samples exactly as the reference does."""
     initialised = 0
     for f in frames:
@@ -306,8 +308,9 @@ def test_buffers(frames):
         np.testing.assert_allclose(got[i][ok, :3].astype(np.float64), want[i][ok, :3].astype(np.float64),
                                    rtol=1e-3, atol=1e-4, err_msg=f"frame {f['t']}: b_{i}")
         if f["prm"].relight and not f["prm"].native:
+            # packed in 12 bits a component: within one step (a float32 blend at a rounding tie)
             np.testing.assert_allclose(got[K + i][ok].astype(np.float64), want[K + i][ok].astype(np.float64),
-                                       rtol=1e-3, atol=1e-4, err_msg=f"frame {f['t']}: b_{i}'s normal and ks")
+                                       rtol=0, atol=1 / 2047 + 1e-6, err_msg=f"frame {f['t']}: b_{i}'s normal and ks")
     if frames[0]["prm"].adaptive:
         assert initialised == K - 1, f"{initialised} buffers filled at start-up, expected {K - 1}"
 

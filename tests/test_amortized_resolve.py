@@ -31,7 +31,7 @@ def _scene(name: str) -> Scene:
 
 @pytest.mark.parametrize("name", ["teapot", "pan-box"])
 def test_resolve_matches_reference(gpu, name):
-    """Output to 1e-4 and history to one half-float step where kernel and reference take the same
+    """Output to 1e-4 and history to one storage step where kernel and reference take the same
     decision; the decision (history used or not) differs on at most 0.5 % of pixels (float32
     against float64 at the depth-range and frustum thresholds), and is taken on enough pixels to matter."""
     sc = _scene(name)
@@ -40,7 +40,7 @@ def test_resolve_matches_reference(gpu, name):
     used_total = 0
     last = None
     for t in range(8):
-        hist_before = m.history[0].get().reshape(-1, 4).copy()
+        hist_before = ref.unpack_history(m.history[0].get(), W * H)
         out = m.render(t)
         f = m.color.get().reshape(-1, 3)
         got = out.color.reshape(-1, 3).astype(np.float64)
@@ -53,8 +53,10 @@ def test_resolve_matches_reference(gpu, name):
         assert differ.mean() <= 0.005, (t, differ.sum())
         same = ~differ
         np.testing.assert_allclose(got[same], want[same], rtol=0, atol=1e-4, err_msg=f"frame {t}")
-        new_hist = m.history[0].get().reshape(-1, 4).astype(np.float64)
-        np.testing.assert_allclose(new_hist[same], want_hist[same].astype(np.float64), rtol=2e-3, atol=1e-4)
+        new_hist = ref.unpack_history(m.history[0].get(), W * H)
+        # rgb within one 11/11/10 step (the float32 output against float64 at a rounding tie), depth exactly
+        np.testing.assert_allclose(new_hist[same, :3], want_hist[same, :3], rtol=0, atol=1 / 1023 + 1e-6)
+        np.testing.assert_array_equal(new_hist[:, 3], want_hist[:, 3])
         used_total += int(used.sum())
         last = t
     assert used_total > 0.02 * W * H * 7, used_total
@@ -74,4 +76,4 @@ def test_resolve_only_touches_unstable_pixels(gpu):
             near |= np.roll(np.roll(fail, dy, 0), dx, 1)
     changed = np.any(oa.color != ob.color, axis=-1)
     assert changed.any() and not (changed & ~near).any()
-    assert a.state_bytes() == b.state_bytes() + 8 * W * H
+    assert a.state_bytes() == b.state_bytes() + 6 * W * H  # the packed edge history

@@ -563,10 +563,14 @@ def test_state_bytes_and_residual_map(gpu, brick_pan):
         out = m.render(1)
         assert ("residual" in out.maps) == (per_px > base), (scene.name, mode, sorted(out.maps))
         assert {"eval", "N", "alpha", "fail"} <= set(out.maps)
-    # The default where shading changes relights the static layer: 2 half4 planes per buffer, no residual.
+    # The default where shading changes relights the static layer: per buffer a half4 plane (albedo,
+    # depth) and the normal + ks packed in 6 B, no residual; the edge history adds 6 B.
     m = AmortizedSupersampling(renderer(light, (w, h), gpu), seed=0, edges="off")
-    assert m.relight and not m.dynamic and m.state_bytes() == (2 * K * 4 * 2 + 2) * n
+    assert m.relight and not m.dynamic and m.state_bytes() == (K * (8 + 6) + 2) * n
     assert m.buffers.nbytes + sum(b.nbytes for b in m.n_buf) == m.state_bytes()
+    m = AmortizedSupersampling(renderer(light, (w, h), gpu), seed=0)
+    assert m.resolve and m.state_bytes() == 64 * n, "the teapot-like default: at most 64 B/px (issue 15)"
+    assert m.buffers.nbytes + sum(b.nbytes for b in m.n_buf) + m.history[0].nbytes == m.state_bytes()
     assert "residual" not in m.render(0).maps
 
 

@@ -13,7 +13,8 @@
 //   r_lanes                 float4  the four buffers' frames as SIMD lanes (lane k = buffer k):
 //                                   rows 0..3 fx, fy, cx, cy; then per object 12 rows, the
 //                                   3×4 object->camera map of frame tau_k (row-major entries)
-//   r_buffers               half4   b_0..b_3 planes (rgb estimate, a = depth_view at tau_k)
+//   r_buffers               half4   b_0..b_3 planes (rgb estimate, a = depth_view at tau_k); RELIGHT:
+//                                   albedo for rgb, then the 4 packed normal + ks planes (NRM_PLANES)
 //   r_n_prev                uchar   N_{t-1} (effective number of samples, 0 = none) at frame t-1
 //   rw_b_tilde              float4  b~(x_q): rgb, w = sum of tent weights of valid buffers (eq. 16/18)
 //   rw_f_tilde              float4  f~(x_c) numerator: rgb = sum w_k b_k(.), w = sum w_k (eq. 20)
@@ -84,6 +85,24 @@ typedef union { float8 v; float s[NL]; } F8;
 typedef union { int8 v; int s[NL]; } I8;
 typedef union { ulong8 v; ulong s[NL]; } UL8;
 typedef union { float4 v; float s[4]; } F4;
+typedef union { uint8 v; uint s[NL]; } U8;
+
+// RELIGHT's second plane of each buffer (normal + ks) packed in 48 bits: a uint (x, y in 12 bits
+// each, z's low 8) and a ushort (z's high 4, ks in 12). x, y, z are the mean normal's components as
+// q = rint(2047 c) + 2048, ks as rint(4095 ks) (update.cl pack_normal); 12 bits hold what a half
+// holds at |c| >= 1/2 (a step of 2^-11).
+#define NRM_SN (1.0f / 2047.0f)
+#define NRM_KS (1.0f / 4095.0f)
+FM_INLINE void nrm_decode8(uint8 lo, uint8 hi, float8* v) {
+    v[0] = convert_float8(convert_int8(lo & 0xfffu) - 2048) * NRM_SN;
+    v[1] = convert_float8(convert_int8((lo >> 12) & 0xfffu) - 2048) * NRM_SN;
+    v[2] = convert_float8(convert_int8((lo >> 24) | ((hi & 0xfu) << 8)) - 2048) * NRM_SN;
+    v[3] = convert_float8(convert_int8(hi >> 4)) * NRM_KS;
+}
+FM_INLINE float4 nrm_decode1(uint lo, uint hi) {
+    return (float4)((float)((int)(lo & 0xfffu) - 2048) * NRM_SN, (float)((int)((lo >> 12) & 0xfffu) - 2048) * NRM_SN,
+                    (float)((int)((lo >> 24) | ((hi & 0xfu) << 8)) - 2048) * NRM_SN, (float)(int)(hi >> 4) * NRM_KS);
+}
 
 inline Lanes3 lanes_affine(__global const float4* C, float3 p) {
     Lanes3 r;
@@ -166,6 +185,10 @@ FM_INLINE float8 min_depth8(float8 a, float8 b, float8 c, float8 d, float8 fx, f
 #else
 #define NPLANES 1
 #endif
+// Buffer k's packed normal plane: K half4 planes, then K uint planes, then K ushort planes.
+#define NRM_PLANES(k) \
+    __global const uint* nlo = (__global const uint*)(r_buffers + (size_t)K * npx * 4) + (size_t)(k) * npx; \
+    __global const ushort* nhi = (__global const ushort*)(r_buffers + (size_t)K * npx * 6) + (size_t)(k) * npx
 #ifdef RELIGHT
 typedef struct {
     float8 px, py, pz;  // world position at x_c, frame t
@@ -233,9 +256,8 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     if ((exact & live) == live) {
         int a0 = i00.s[0];
         int contiguous = mask_bits8(i00.v == a0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7)) == 0xFFu;
-#pragma unroll
-        for (int pl = 0; pl < NPLANES; ++pl) {
-            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)(k + pl * K) * npx * 4);
+        {
+            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)k * npx * 4);
             if (contiguous) {
 #pragma unroll
                 for (int j = 0; j < NL; ++j) ta.s[j] = ub[a0 + j];
@@ -245,8 +267,22 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
             }
 #pragma unroll
             for (int c = 0; c < 4; ++c)
-                v[4 * pl + c] = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
+                v[c] = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
         }
+#if NPLANES == 2
+        {
+            NRM_PLANES(k);
+            U8 lo, hi;
+            if (contiguous) {
+#pragma unroll
+                for (int j = 0; j < NL; ++j) { lo.s[j] = nlo[a0 + j]; hi.s[j] = nhi[a0 + j]; }
+            } else {
+#pragma unroll
+                for (int j = 0; j < NL; ++j) { lo.s[j] = nlo[i00.s[j]]; hi.s[j] = nhi[i00.s[j]]; }
+            }
+            nrm_decode8(lo.v, hi.v, v + 4);
+        }
+#endif
         md = v[3];
         return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc, lc);
     }
@@ -258,9 +294,8 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     int b0 = i00.s[0], b1 = i10.s[0];
     int8 side = (i00.v == b0 + lane) & (i01.v == b0 + 1 + lane) & (i10.v == b1 + lane) & (i11.v == b1 + 1 + lane);
     if (mask_bits8(side) == 0xFFu) {
-#pragma unroll
-        for (int pl = 0; pl < NPLANES; ++pl) {
-            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)(k + pl * K) * npx * 4);
+        {
+            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)k * npx * 4);
 #pragma unroll
             for (int j = 0; j < NL; ++j) { ta.s[j] = ub[b0 + j]; tc.s[j] = ub[b1 + j]; }
             F4 e0, e1;
@@ -272,15 +307,36 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
                 float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
                 float8 b = (float8)(a.s1, a.s2, a.s3, a.s4, a.s5, a.s6, a.s7, e0.s[c]);
                 float8 d = (float8)(cc.s1, cc.s2, cc.s3, cc.s4, cc.s5, cc.s6, cc.s7, e1.s[c]);
-                v[4 * pl + c] = bilinear8(a, b, cc, d, bfx, bfy);
-                if (pl == 0 && c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
+                v[c] = bilinear8(a, b, cc, d, bfx, bfy);
+                if (c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
             }
         }
+#if NPLANES == 2
+        {
+            NRM_PLANES(k);
+            U8 la, ha, lc_, hc;
+#pragma unroll
+            for (int j = 0; j < NL; ++j) {
+                la.s[j] = nlo[b0 + j]; ha.s[j] = nhi[b0 + j]; lc_.s[j] = nlo[b1 + j]; hc.s[j] = nhi[b1 + j];
+            }
+            F4 e0, e1;
+            e0.v = nrm_decode1(nlo[b0 + NL], nhi[b0 + NL]);
+            e1.v = nrm_decode1(nlo[b1 + NL], nhi[b1 + NL]);
+            float8 a[4], cc[4];
+            nrm_decode8(la.v, ha.v, a);
+            nrm_decode8(lc_.v, hc.v, cc);
+#pragma unroll
+            for (int c = 0; c < 4; ++c) {
+                float8 b = (float8)(a[c].s1, a[c].s2, a[c].s3, a[c].s4, a[c].s5, a[c].s6, a[c].s7, e0.s[c]);
+                float8 d = (float8)(cc[c].s1, cc[c].s2, cc[c].s3, cc[c].s4, cc[c].s5, cc[c].s6, cc[c].s7, e1.s[c]);
+                v[4 + c] = bilinear8(a[c], b, cc[c], d, bfx, bfy);
+            }
+        }
+#endif
         return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc, lc);
     }
-#pragma unroll
-    for (int pl = 0; pl < NPLANES; ++pl) {
-        __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)(k + pl * K) * npx * 4);
+    {
+        __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)k * npx * 4);
 #pragma unroll
         for (int j = 0; j < NL; ++j) {
             ta.s[j] = ub[i00.s[j]]; tb.s[j] = ub[i01.s[j]]; tc.s[j] = ub[i10.s[j]]; td.s[j] = ub[i11.s[j]];
@@ -291,10 +347,25 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
             float8 b = halves_to_float8(convert_uint8((tb.v >> (ulong)(16 * c)) & 0xffffUL));
             float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
             float8 d = halves_to_float8(convert_uint8((td.v >> (ulong)(16 * c)) & 0xffffUL));
-            v[4 * pl + c] = bilinear8(a, b, cc, d, bfx, bfy);
-            if (pl == 0 && c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
+            v[c] = bilinear8(a, b, cc, d, bfx, bfy);
+            if (c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
         }
     }
+#if NPLANES == 2
+    {
+        NRM_PLANES(k);
+        U8 l0, h0, l1, h1, l2, h2, l3, h3;
+#pragma unroll
+        for (int j = 0; j < NL; ++j) {
+            l0.s[j] = nlo[i00.s[j]]; h0.s[j] = nhi[i00.s[j]]; l1.s[j] = nlo[i01.s[j]]; h1.s[j] = nhi[i01.s[j]];
+            l2.s[j] = nlo[i10.s[j]]; h2.s[j] = nhi[i10.s[j]]; l3.s[j] = nlo[i11.s[j]]; h3.s[j] = nhi[i11.s[j]];
+        }
+        float8 a[4], b[4], cc[4], d[4];
+        nrm_decode8(l0.v, h0.v, a); nrm_decode8(l1.v, h1.v, b); nrm_decode8(l2.v, h2.v, cc); nrm_decode8(l3.v, h3.v, d);
+#pragma unroll
+        for (int c = 0; c < 4; ++c) v[4 + c] = bilinear8(a[c], b[c], cc[c], d[c], bfx, bfy);
+    }
+#endif
     return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc, lc);
 }
 

@@ -10,9 +10,9 @@
 //        r_p_sample, r_n_sample  float4  the frame's sample surface (w of p = object, -1 background;
 //                    w of n = depth_view)
 //        r_frame_now, r_frame_prev  frame records of t and t-1
-//        r_history   half4   last frame's resolved output, a = its sample's depth_view (DEPTH_MAX:
-//                    background; 0: never written)
-// writes rw_history  half4   this frame's resolved output and sample depth
+//        r_history   6 B/px: last frame's resolved output (uint: unorm r 11, g 11, b 10 bits), then
+//                    its sample's depth_view (half; DEPTH_MAX: background; 0: never written)
+// writes rw_history  the same for this frame's resolved output and sample depth
 //        rw_color    float   packed rgb: the resolved output
 // params have_history, beta (weight of f_t where the history is used), depth_tol. At a silhouette
 //        the history mixes both sides by design, so its depth is tested against the range of the
@@ -34,6 +34,54 @@ inline float3 center_in_prev(__global const float4* fr_now, __global const float
 }
 
 #define MOTION_FADE 0.5f  // per px of motion since t-1
+
+// The packed history (6 B/px): rgb as unorm 11/11/10 in a uint (a step of 1/2047, under an 8-bit
+// display step; blended with weight 1 - beta, so no value sticks), depth as a half after the n words.
+#pragma OPENCL FP_CONTRACT OFF
+inline uint unorm_q(float c, float scale) {  // rint(clamp(c, 0, 1) scale), half to even (the 2^23 add)
+    return (uint)((fm_min(fm_max(c, 0.0f), 1.0f) * scale + 0x1p23f) - 0x1p23f);
+}
+#pragma OPENCL FP_CONTRACT ON
+inline uint pack_rgb(float3 c) {
+    return unorm_q(c.x, 2047.0f) | (unorm_q(c.y, 2047.0f) << 11) | (unorm_q(c.z, 1023.0f) << 22);
+}
+inline float4 hist_texel(__global const half* buf, int width, int height, int x, int y) {
+    x = fm_iclamp(x, 0, width - 1);
+    y = fm_iclamp(y, 0, height - 1);
+    int p = y * width + x;
+    uint u = ((__global const uint*)buf)[p];
+    return (float4)((float)(u & 0x7ffu) * (1.0f / 2047.0f), (float)((u >> 11) & 0x7ffu) * (1.0f / 2047.0f),
+                    (float)(u >> 22) * (1.0f / 1023.0f), vload_half(2 * width * height + p, buf));
+}
+// fetch.cl's history_row / history_catmull_rom on the packed history (the same taps and weights).
+inline float3 packed_row(__global const half* buf, int width, int height, int x, int y, float4 wx,
+                         float* depth_x0, float* depth_x1) {
+    float4 a = hist_texel(buf, width, height, x - 1, y), b = hist_texel(buf, width, height, x, y);
+    float4 c = hist_texel(buf, width, height, x + 1, y), d = hist_texel(buf, width, height, x + 2, y);
+    *depth_x0 = b.w;
+    *depth_x1 = c.w;
+    return wx.x * a.xyz + wx.y * b.xyz + wx.z * c.xyz + wx.w * d.xyz;
+}
+inline float3 packed_catmull_rom(__global const half* buf, int width, int height, float2 u, float* depth,
+                                 float* min_depth) {
+    float qx = fm_floor(u.x), qy = fm_floor(u.y);
+    float fx = u.x - qx, fy = u.y - qy;
+    int x = (int)qx, y = (int)qy;
+    float4 wx = catmull_rom_weights(fx), wy = catmull_rom_weights(fy);
+    float d00, d10, d01, d11, outer0, outer1;
+    float3 rgb = wy.x * packed_row(buf, width, height, x, y - 1, wx, &outer0, &outer1);
+    rgb += wy.y * packed_row(buf, width, height, x, y, wx, &d00, &d10);
+    rgb += wy.z * packed_row(buf, width, height, x, y + 1, wx, &d01, &d11);
+    rgb += wy.w * packed_row(buf, width, height, x, y + 2, wx, &outer0, &outer1);
+    float top = d00 + (d10 - d00) * fx, bottom = d01 + (d11 - d01) * fx;
+    *depth = top + (bottom - top) * fy;
+    float md = d00;  // (1 - fx)(1 - fy) > 0 always
+    if (fx > 0.0f) md = fm_min(md, d10);
+    if (fy > 0.0f) md = fm_min(md, d01);
+    if (fx > 0.0f && fy > 0.0f) md = fm_min(md, d11);
+    *min_depth = md;
+    return rgb;
+}
 
 inline float3 load_rgb(__global const float* c, int p) { return (float3)(c[3 * p], c[3 * p + 1], c[3 * p + 2]); }
 
@@ -57,7 +105,7 @@ inline float3 resolve_px(__global const float* r_color, __global const float4* r
         // Catmull-Rom, not bilinear: a history resampled every frame by fractional motion
         // (a slow orbit) blurs under a bilinear fetch (TAA's reason too).
         float md, dh;
-        float3 hrgb = history_catmull_rom(r_history, width, height, sp.xy - 0.5f, &dh, &md);
+        float3 hrgb = packed_catmull_rom(r_history, width, height, sp.xy - 0.5f, &dh, &md);
         // The history must show a surface that is still here: its depth within the depth range
         // of this frame's 3×3 samples (a silhouette's two sides; not an occluder that moved on).
         float dlo = DEPTH_MAX, dhi = 0.0f;
@@ -120,7 +168,8 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_fai
         if ((cols >> j) & 7u)
             out = resolve_px(r_color, r_p_sample, r_n_sample, r_frame_now, r_frame_prev, r_history, width, height,
                              beta, depth_tol, x, y, f, P);
-        vstore_half4((float4)(out, (int)P.w >= 0 ? r_n_sample[p].w : DEPTH_MAX), p, rw_history);  // a: the sample's depth
+        ((__global uint*)rw_history)[p] = pack_rgb(out);
+        vstore_half((int)P.w >= 0 ? r_n_sample[p].w : DEPTH_MAX, 2 * width * height + p, rw_history);  // its depth
         rw_color_out[3 * p] = out.x;
         rw_color_out[3 * p + 1] = out.y;
         rw_color_out[3 * p + 2] = out.z;

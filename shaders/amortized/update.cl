@@ -8,7 +8,8 @@
 //        pixel, in bit order of its fail mask; -1 if none),
 //        r_alpha_slice (float n_v×n_v: alpha_tau_b(v_x, v_y) at this run's tau_b, from the
 //        64^3 table of workbench.alpha_table), r_eps_hat (float, DYNAMIC only)
-// writes rw_buffers plane i(t) in place (half4: eq. 12 result, a = depth_view at frame t), and
+// writes rw_buffers plane i(t) in place (half4: eq. 12 result, a = depth_view at frame t; RELIGHT:
+//        also its packed normal + ks, 48 bits, gather.cl NRM_PLANES), and
 //        the planes of buffers never written before (has_buffer bit clear) from their adaptive
 //        samples, so that start-up costs one frame of extra evaluations, not four,
 //        rw_n_next (uchar N_t, eq. 8), rw_color (float rgb f_t, eq. 20, packed: the (H, W, 3)
@@ -113,6 +114,23 @@ FM_INLINE uint8 float_to_half8(float8 f) {
     uint8 h = ax >= 0x47800000u ? big : (ax < 0x38800000u ? sub : nrm);
     return h | sign;
 }
+
+// RELIGHT's packed normal + ks (gather.cl nrm_decode8): each component as rint(2047 c) + 2048 in
+// 12 bits, ks as rint(4095 ks); lo = x | y << 12 | z << 24 (z's low 8 bits), hi = z >> 8 | ks << 4.
+FM_INLINE uint8 nrm_q8(float8 c) { return convert_uint8((min8(max8(c, (float8)(-1.0f)), (float8)(1.0f)) * 2047.0f + 2048.0f + 0x1p23f) - 0x1p23f); }
+FM_INLINE uint8 ks_q8(float8 c) { return convert_uint8((min8(max8(c, (float8)(0.0f)), (float8)(1.0f)) * 4095.0f + 0x1p23f) - 0x1p23f); }
+FM_INLINE uint nrm_q1(float c) { return (uint)((fm_min(fm_max(c, -1.0f), 1.0f) * 2047.0f + 2048.0f + 0x1p23f) - 0x1p23f); }
+FM_INLINE uint ks_q1(float c) { return (uint)((fm_min(fm_max(c, 0.0f), 1.0f) * 4095.0f + 0x1p23f) - 0x1p23f); }
+FM_INLINE void nrm_pack8(float8 x, float8 y, float8 z, float8 ks, uint8* lo, uint8* hi) {
+    uint8 qz = nrm_q8(z);
+    *lo = nrm_q8(x) | (nrm_q8(y) << 12) | ((qz & 0xffu) << 24);
+    *hi = (qz >> 8) | (ks_q8(ks) << 4);
+}
+FM_INLINE void nrm_store1(__global half* buffers, int npx, int k, int p, float4 v) {
+    uint qz = nrm_q1(v.z);
+    ((__global uint*)(buffers + (size_t)K * npx * 4))[(size_t)k * npx + p] = nrm_q1(v.x) | (nrm_q1(v.y) << 12) | ((qz & 0xffu) << 24);
+    ((__global ushort*)(buffers + (size_t)K * npx * 6))[(size_t)k * npx + p] = (ushort)((qz >> 8) | (ks_q1(v.w) << 4));
+}
 #pragma OPENCL FP_CONTRACT ON
 
 __kernel void update(__global const float4* r_sample,
@@ -197,9 +215,10 @@ __kernel void update(__global const float4* r_sample,
     h1.v = float_to_half8(alpha * a2.v + one_a * btb.v) | (float_to_half8(dq.v) << 16);
 #ifndef NATIVE  // NATIVE (shading = native): the albedo plane alone
     U8 g0, g1;
-    g0.v = float_to_half8(alpha * m0.v + one_a * c0.v) | (float_to_half8(alpha * m1.v + one_a * c1.v) << 16);
-    g1.v = float_to_half8(alpha * m2.v + one_a * c2.v) | (float_to_half8(alpha * m3.v + one_a * c3.v) << 16);
-    __global uint2* plane_i2 = (__global uint2*)(rw_buffers + (size_t)(K + i_t) * npx * 4);
+    nrm_pack8(alpha * m0.v + one_a * c0.v, alpha * m1.v + one_a * c1.v, alpha * m2.v + one_a * c2.v,
+              alpha * m3.v + one_a * c3.v, &g0.v, &g1.v);
+    __global uint* plane_i2 = (__global uint*)(rw_buffers + (size_t)K * npx * 4) + (size_t)i_t * npx;
+    __global ushort* plane_i3 = (__global ushort*)(rw_buffers + (size_t)K * npx * 6) + (size_t)i_t * npx;
 #endif
 #endif
 
@@ -227,7 +246,7 @@ __kernel void update(__global const float4* r_sample,
                     int e = base.s[j] + m - 1;
                     store_half4(rw_buffers + (size_t)k * npx * 4, p, r_extra_static[2 * e]);
 #ifndef NATIVE
-                    store_half4(rw_buffers + (size_t)(K + k) * npx * 4, p, r_extra_static[2 * e + 1]);
+                    nrm_store1(rw_buffers, npx, k, p, r_extra_static[2 * e + 1]);
 #endif
 #else
                     store_half4(rw_buffers + (size_t)k * npx * 4, p, ex);
@@ -257,7 +276,8 @@ __kernel void update(__global const float4* r_sample,
         int p = row + xb + j;
         plane_i[p] = (uint2)(h0.s[j], h1.s[j]);
 #if defined(RELIGHT) && !defined(NATIVE)
-        plane_i2[p] = (uint2)(g0.s[j], g1.s[j]);
+        plane_i2[p] = g0.s[j];
+        plane_i3[p] = (ushort)g1.s[j];
 #endif
         rw_color[3 * p] = cr.s[j];
         rw_color[3 * p + 1] = cg.s[j];

@@ -32,7 +32,9 @@ One frame t with i = i(t) (shaders/amortized/{gather,residual,update}.cl, workbe
            N_t          (a² + (1 − a)²/N_{t-1})^-1 with the rate a (eq. 8)
 
 Relit shading (Params.relight, shading = relight): the buffers hold the static layer instead of
-the colour, plane k albedo + depth and plane K + k the bumped object-space normal + ks, blended
+the colour, plane k albedo + depth and plane K + k the bumped object-space normal + ks (stored in 48
+bits: each of x, y, z as rint(2047 c) + 2048 and ks as rint(4095 ks) in 12 bits; `unpack_buffers`,
+`quantize_normal`), blended
 by eq. 12 from the sample's static layer (Inputs.static); step 3 lights each buffer's
 reconstruction at frame t (`relight`: shade.cl's lighting with Toksvig's lobe for the shortened
 mean normal) and sums w_k L_t(b_k(.)); the residual is not used.
@@ -101,7 +103,7 @@ class Inputs:
 class State:
     """The method's state before frame t."""
 
-    buffers: np.ndarray  # (K, n, 4) float16 (relight: (2K, n, 4))
+    buffers: np.ndarray  # (K, n, 4) float16 (relight: (2K, n, 4) float32, the normal planes decoded)
     n_prev: np.ndarray  # (n,) uint8 N_{t-1} (0 everywhere on the first frame)
     has_buffer: int  # bit k: buffer k written at least once
     ring: np.ndarray | None = None  # (n, 4) int8 residual ring (DYNAMIC only)
@@ -183,6 +185,36 @@ def unpack_extra(packed: np.ndarray, fail: np.ndarray, channels: int = 4) -> np.
 
 # }}}
 
+
+# {{{ the relit buffers' packed normal + ks planes (gather.cl NRM_PLANES, update.cl nrm_pack8)
+
+NRM_SCALE = np.array([2047.0, 2047.0, 2047.0, 4095.0], np.float32)
+NRM_BIAS = np.array([2048.0, 2048.0, 2048.0, 0.0], np.float32)
+NRM_LO = np.array([-1.0, -1.0, -1.0, 0.0], np.float32)
+
+
+def quantize_normal(v: np.ndarray) -> np.ndarray:
+    """(n, 4) normal + ks as stored (float32 arithmetic, as the kernel's), decoded to float32."""
+    x = np.clip(np.asarray(v, np.float32), NRM_LO, np.float32(1))
+    q = np.rint(x * NRM_SCALE + NRM_BIAS)
+    return (q - NRM_BIAS).astype(np.float32) * (np.float32(1) / NRM_SCALE)
+
+
+def unpack_buffers(raw: np.ndarray, n: int, packed: bool) -> np.ndarray:
+    """The method's buffer array as planes: (K, n, 4) float16, or with `packed` (relit, two planes
+    per buffer) (2K, n, 4) float32: the K half4 planes, then the K normal + ks planes decoded."""
+    raw = np.asarray(raw).view(np.uint16)
+    col = raw[: K * n * 4].view(np.float16).reshape(K, n, 4)
+    if not packed:
+        return col.copy()
+    lo = raw[K * n * 4 : K * n * 6].view(np.uint32).reshape(K, n)
+    hi = raw[K * n * 6 : K * n * 7].astype(np.uint32).reshape(K, n)
+    q = np.stack([lo & 0xFFF, (lo >> 12) & 0xFFF, (lo >> 24) | ((hi & 0xF) << 8), hi >> 4], axis=-1)
+    nrm = (q.astype(np.float32) - NRM_BIAS) * (np.float32(1) / NRM_SCALE)
+    return np.concatenate([col.astype(np.float32), nrm.astype(np.float32)], axis=0)
+
+
+# }}}
 
 # {{{ frame records: transforms, tangent plane, Jacobian (eq. 15)
 
@@ -637,7 +669,7 @@ def amortized_frame(inp: Inputs, state: State, prm: Params, width: int, height: 
         buffers[prm.i] = blend(st[:, 0], g["b_tilde"], alpha, depth_q)
         if not prm.native:
             mix = alpha[:, None] * st[:, 1] + (1.0 - alpha[:, None]) * g["b_tilde2"]
-            buffers[K + prm.i] = mix.astype(np.float16)
+            buffers[K + prm.i] = quantize_normal(mix)
     else:
         buffers[prm.i] = blend(np.asarray(inp.sample, np.float64), g["b_tilde"], alpha, depth_q)  # eq. 12
     color, evals = output(inp.sample, g["f_tilde"], g["fail"], inp.extra, alpha, prm.adaptive)  # eq. 20
@@ -650,7 +682,7 @@ def amortized_frame(inp: Inputs, state: State, prm: Params, width: int, height: 
                 if prm.relight:
                     buffers[k][take] = np.asarray(inp.extra_static[take, k, 0], np.float64).astype(np.float16)
                     if not prm.native:
-                        buffers[K + k][take] = np.asarray(inp.extra_static[take, k, 1], np.float64).astype(np.float16)
+                        buffers[K + k][take] = quantize_normal(inp.extra_static[take, k, 1])
                 else:
                     buffers[k][take] = np.asarray(inp.extra[take, k], np.float64).astype(np.float16)
     n_next, n_raw = update_n(rate, g["n_fetch"])  # eq. 8

@@ -10,7 +10,8 @@ Per pixel p with centre x_c:
              of the 3×3 samples' depths (misses count as DEPTH_MAX) widened by depth_tol
   clip       to the 3×3 box (per channel min / max) of this frame's outputs f
   blend      b f + (1 − b) clip(history), b = min(1, β + MOTION_FADE |x_prev − x_c|)
-  write      history ← (output, the sample's depth or DEPTH_MAX), float16
+  write      history ← (output, the sample's depth or DEPTH_MAX): rgb as unorm 11/11/10 (rint of
+             c·2047, c·2047, c·1023, clamped to [0, 1]), depth float16; 6 B/px (`unpack_history`)
 """
 
 from __future__ import annotations
@@ -23,6 +24,23 @@ from workbench.render import DEPTH_MAX
 from workbench.scene import FRAME_LAYOUT as L
 
 MOTION_FADE = 0.5
+
+
+RGB_SCALE = np.array([2047.0, 2047.0, 1023.0], np.float32)
+
+
+def quantize_rgb(rgb: np.ndarray) -> np.ndarray:
+    """The history's rgb as stored (resolve.cl pack_rgb, float32 as the kernel), decoded."""
+    q = np.rint(np.clip(np.asarray(rgb, np.float32), 0, 1) * RGB_SCALE)
+    return q.astype(np.float32) * (np.float32(1) / RGB_SCALE)
+
+
+def unpack_history(raw: np.ndarray, n: int) -> np.ndarray:
+    """(n, 4) float64 rgb + depth of the method's packed history (n uint words, then n halves)."""
+    raw = np.asarray(raw).view(np.uint16)
+    u = raw[: 2 * n].view(np.uint32)
+    rgb = np.stack([u & 0x7FF, (u >> 11) & 0x7FF, u >> 22], axis=1).astype(np.float32) * (np.float32(1) / RGB_SCALE)
+    return np.concatenate([rgb, raw[2 * n : 3 * n].view(np.float16)[:, None]], axis=1).astype(np.float64)
 
 
 def _box(img: np.ndarray, width: int, height: int, fn) -> np.ndarray:
@@ -39,7 +57,8 @@ def _box(img: np.ndarray, width: int, height: int, fn) -> np.ndarray:
 def resolve(color: np.ndarray, fail: np.ndarray, p_sample: np.ndarray, n_sample: np.ndarray, frame_now: np.ndarray,
             frame_prev: np.ndarray, history: np.ndarray, width: int, height: int, have_history: bool, beta: float,
             depth_tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(output (n, 3), new history (n, 4) float16, used (n,) bool: the history entered the output)."""
+    """(output (n, 3), new history (n, 4) as stored and decoded (history: the same, `unpack_history`),
+    used (n,) bool: the history entered the output)."""
     n = width * height
     f = np.asarray(color, np.float64).reshape(n, 3)
     obj = np.asarray(p_sample)[:, 3].astype(np.int64)
@@ -75,5 +94,5 @@ def resolve(color: np.ndarray, fail: np.ndarray, p_sample: np.ndarray, n_sample:
     clipped = np.clip(rgb, lo, hi)
     b = np.minimum(1.0, beta + MOTION_FADE * np.linalg.norm(sp - xc, axis=1))[:, None]
     out = np.where(ok[:, None], b * f + (1 - b) * clipped, f)
-    new_hist = np.concatenate([out, ds], axis=1).astype(np.float16)
+    new_hist = np.concatenate([quantize_rgb(out), ds.astype(np.float16)], axis=1).astype(np.float64)
     return out, new_hist, ok

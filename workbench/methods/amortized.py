@@ -40,8 +40,10 @@ is untouched. The history is 8 B/px more state. `edges = off` is the paper's out
 
 State at the paper's precision (§7): 4 half-float RGBA buffers (colour + view depth) = 32 B/px,
 N in two 8-bit ping-pong buffers = 2 B/px, and, only for dynamic shading with `shading = paper`,
-the 4 residuals in one signed 8-bit RGBA buffer = 4 B/px. Relit: 8 half-float RGBA planes
-(albedo + depth, normal + ks) = 64 B/px, and N: 66 B/px. The edge history adds 8 B/px (a half4).
+the 4 residuals in one signed 8-bit RGBA buffer = 4 B/px. Relit: per buffer a half-float RGBA
+plane (albedo + depth) and the mean normal + ks packed in 48 bits (12 bits each; gather.cl
+NRM_PLANES) = 56 B/px, and N: 58 B/px. The edge history adds 6 B/px (rgb in unorm 11/11/10, depth
+as a half): 64 B/px for the relit default with silhouettes (teapot).
 
 | parameter  | default     | meaning                                                           |
 |------------|-------------|-------------------------------------------------------------------|
@@ -134,7 +136,8 @@ class AmortizedSupersampling(Method):
     def reset(self) -> None:
         g, n = self.r.gpu, self.r.width * self.r.height
         # b_0..b_3 planes: rgb + depth_view; relit: albedo + depth_view, then 4 planes of normal + ks
-        self.buffers = g.zeros(((2 * K if self.relight and not self.native else K) * n * 4,), np.float16)
+        # relit: + K packed normal + ks planes (uint, then ushort: 6 B, gather.cl NRM_PLANES)
+        self.buffers = g.zeros((K * n * (7 if self.relight and not self.native else 4),), np.float16)
         self.n_buf = [g.zeros((n,), np.uint8), g.zeros((n,), np.uint8)]  # N ping-pong
         self.static = g.zeros((2 * n, 4) if self.relight else (1, 4), np.float32)  # the sample's static layer
         self.b_tilde2 = g.zeros((n, 4) if self.relight else (1, 4), np.float32)  # b~'s normal + ks
@@ -147,7 +150,8 @@ class AmortizedSupersampling(Method):
         self.fail = g.empty((n,), np.uint8)
         self.color = g.empty((n, 3), np.float32)  # packed rgb: FrameOutput.color as read
         resolve = self.resolve
-        self.history = [g.zeros((n * 4 if resolve else 4,), np.float16) for _ in range(2)]  # edge history ping-pong
+        # edge history ping-pong: packed rgb (uint) + depth (half), 6 B/px (resolve.cl)
+        self.history = [g.zeros((n * 3 if resolve else 4,), np.float16) for _ in range(2)]
         self.resolved = g.empty((n, 3) if resolve else (1, 3), np.float32)
         self.alpha = g.empty((n,), np.float32)
         self.evals = g.empty((n,), np.uint8)
@@ -163,7 +167,7 @@ class AmortizedSupersampling(Method):
 
     def state_bytes(self) -> int:
         n = self.r.width * self.r.height
-        resolve = 8 * n if self.resolve else 0  # the edge history (half4; the pong is scratch)
+        resolve = 6 * n if self.resolve else 0  # the edge history (packed rgb + half depth; the pong is scratch)
         return int(self.buffers.nbytes) + 2 * n + (4 * n if self.dynamic else 0) + resolve
 
     def alpha_slice(self) -> tuple[np.ndarray, int]:
