@@ -422,7 +422,9 @@ FM_INLINE void lit8(const Material_x8* m, float8 nwx, float8 nwy, float8 nwz, co
                     float3 light_color, float ambient, float8* rgb) {
     float8 ndl = nwx * l[0] + nwy * l[1] + nwz * l[2];
     float8 ndh = nwx * h[0] + nwy * h[1] + nwz * h[2];
-    float8 spec = ndl > 0.0f ? m->ks * nz_pow_x8(ndh, m->shininess) : (float8)(0.0f);
+    float8 spec = (float8)(0.0f);
+    if (mask_bits8(ndl > 0.0f))  // (no lane lit from the front: spec is 0, no pow)
+        spec = ndl > 0.0f ? m->ks * nz_pow_x8(ndh, m->shininess) : (float8)(0.0f);
     float8 diff = nz_max_x8(ndl, (float8)(0.0f));
     rgb[0] = nz_clamp01_x8(m->ar * ambient + light_color.x * (m->ar * diff + spec));
     rgb[1] = nz_clamp01_x8(m->ag * ambient + light_color.y * (m->ag * diff + spec));
