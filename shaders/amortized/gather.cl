@@ -13,7 +13,8 @@
 //   r_lanes                 float4  the four buffers' frames as SIMD lanes (lane k = buffer k):
 //                                   rows 0..3 fx, fy, cx, cy; then per object 12 rows, the
 //                                   3×4 object->camera map of frame tau_k (row-major entries)
-//   r_buffers               half4   b_0..b_3 planes (rgb estimate, a = depth_view at tau_k)
+//   r_buffers               half4   b_0..b_3 planes (rgb estimate, a = depth_view at tau_k); RELIGHT:
+//                                   albedo for rgb, then the 4 packed normal + ks planes (NRM_PLANES)
 //   r_n_prev                uchar   N_{t-1} (effective number of samples, 0 = none) at frame t-1
 //   rw_b_tilde              float4  b~(x_q): rgb, w = sum of tent weights of valid buffers (eq. 16/18)
 //   rw_f_tilde              float4  f~(x_c) numerator: rgb = sum w_k b_k(.), w = sum w_k (eq. 20)
@@ -84,6 +85,24 @@ typedef union { float8 v; float s[NL]; } F8;
 typedef union { int8 v; int s[NL]; } I8;
 typedef union { ulong8 v; ulong s[NL]; } UL8;
 typedef union { float4 v; float s[4]; } F4;
+typedef union { uint8 v; uint s[NL]; } U8;
+
+// RELIGHT's second plane of each buffer (normal + ks) packed in 48 bits: a uint (x, y in 12 bits
+// each, z's low 8) and a ushort (z's high 4, ks in 12). x, y, z are the mean normal's components as
+// q = rint(2047 c) + 2048, ks as rint(4095 ks) (update.cl pack_normal); 12 bits hold what a half
+// holds at |c| >= 1/2 (a step of 2^-11).
+#define NRM_SN (1.0f / 2047.0f)
+#define NRM_KS (1.0f / 4095.0f)
+FM_INLINE void nrm_decode8(uint8 lo, uint8 hi, float8* v) {
+    v[0] = convert_float8(convert_int8(lo & 0xfffu) - 2048) * NRM_SN;
+    v[1] = convert_float8(convert_int8((lo >> 12) & 0xfffu) - 2048) * NRM_SN;
+    v[2] = convert_float8(convert_int8((lo >> 24) | ((hi & 0xfu) << 8)) - 2048) * NRM_SN;
+    v[3] = convert_float8(convert_int8(hi >> 4)) * NRM_KS;
+}
+FM_INLINE float4 nrm_decode1(uint lo, uint hi) {
+    return (float4)((float)((int)(lo & 0xfffu) - 2048) * NRM_SN, (float)((int)((lo >> 12) & 0xfffu) - 2048) * NRM_SN,
+                    (float)((int)((lo >> 24) | ((hi & 0xfu) << 8)) - 2048) * NRM_SN, (float)(int)(hi >> 4) * NRM_KS);
+}
 
 inline Lanes3 lanes_affine(__global const float4* C, float3 p) {
     Lanes3 r;
@@ -166,12 +185,17 @@ FM_INLINE float8 min_depth8(float8 a, float8 b, float8 c, float8 d, float8 fx, f
 #else
 #define NPLANES 1
 #endif
+// Buffer k's packed normal plane: K half4 planes, then K uint planes, then K ushort planes.
+#define NRM_PLANES(k) \
+    __global const uint* nlo = (__global const uint*)(r_buffers + (size_t)K * npx * 4) + (size_t)(k) * npx; \
+    __global const ushort* nhi = (__global const ushort*)(r_buffers + (size_t)K * npx * 6) + (size_t)(k) * npx
 #ifdef RELIGHT
 typedef struct {
     float8 px, py, pz;  // world position at x_c, frame t
     float8 inv[9];      // world->object rows of the pixel's object (the normal's map, frame.cl normal_to_world)
     float8 flip;        // +1 / -1: light the side the camera sees (as pass "shade")
     float8 shininess;   // the material's exponent (MaterialInfo.shininess)
+    float8 l[3], h[3];   // unit vectors to the light and halfway to the eye at x_c (the same for all K)
     float3 eye, light, light_color;
     float ambient;
 #ifdef NATIVE
@@ -232,9 +256,8 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     if ((exact & live) == live) {
         int a0 = i00.s[0];
         int contiguous = mask_bits8(i00.v == a0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7)) == 0xFFu;
-#pragma unroll
-        for (int pl = 0; pl < NPLANES; ++pl) {
-            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)(k + pl * K) * npx * 4);
+        {
+            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)k * npx * 4);
             if (contiguous) {
 #pragma unroll
                 for (int j = 0; j < NL; ++j) ta.s[j] = ub[a0 + j];
@@ -244,8 +267,22 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
             }
 #pragma unroll
             for (int c = 0; c < 4; ++c)
-                v[4 * pl + c] = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
+                v[c] = halves_to_float8(convert_uint8((ta.v >> (ulong)(16 * c)) & 0xffffUL));
         }
+#if NPLANES == 2
+        {
+            NRM_PLANES(k);
+            U8 lo, hi;
+            if (contiguous) {
+#pragma unroll
+                for (int j = 0; j < NL; ++j) { lo.s[j] = nlo[a0 + j]; hi.s[j] = nhi[a0 + j]; }
+            } else {
+#pragma unroll
+                for (int j = 0; j < NL; ++j) { lo.s[j] = nlo[i00.s[j]]; hi.s[j] = nhi[i00.s[j]]; }
+            }
+            nrm_decode8(lo.v, hi.v, v + 4);
+        }
+#endif
         md = v[3];
         return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc, lc);
     }
@@ -257,9 +294,8 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
     int b0 = i00.s[0], b1 = i10.s[0];
     int8 side = (i00.v == b0 + lane) & (i01.v == b0 + 1 + lane) & (i10.v == b1 + lane) & (i11.v == b1 + 1 + lane);
     if (mask_bits8(side) == 0xFFu) {
-#pragma unroll
-        for (int pl = 0; pl < NPLANES; ++pl) {
-            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)(k + pl * K) * npx * 4);
+        {
+            __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)k * npx * 4);
 #pragma unroll
             for (int j = 0; j < NL; ++j) { ta.s[j] = ub[b0 + j]; tc.s[j] = ub[b1 + j]; }
             F4 e0, e1;
@@ -271,15 +307,36 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
                 float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
                 float8 b = (float8)(a.s1, a.s2, a.s3, a.s4, a.s5, a.s6, a.s7, e0.s[c]);
                 float8 d = (float8)(cc.s1, cc.s2, cc.s3, cc.s4, cc.s5, cc.s6, cc.s7, e1.s[c]);
-                v[4 * pl + c] = bilinear8(a, b, cc, d, bfx, bfy);
-                if (pl == 0 && c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
+                v[c] = bilinear8(a, b, cc, d, bfx, bfy);
+                if (c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
             }
         }
+#if NPLANES == 2
+        {
+            NRM_PLANES(k);
+            U8 la, ha, lc_, hc;
+#pragma unroll
+            for (int j = 0; j < NL; ++j) {
+                la.s[j] = nlo[b0 + j]; ha.s[j] = nhi[b0 + j]; lc_.s[j] = nlo[b1 + j]; hc.s[j] = nhi[b1 + j];
+            }
+            F4 e0, e1;
+            e0.v = nrm_decode1(nlo[b0 + NL], nhi[b0 + NL]);
+            e1.v = nrm_decode1(nlo[b1 + NL], nhi[b1 + NL]);
+            float8 a[4], cc[4];
+            nrm_decode8(la.v, ha.v, a);
+            nrm_decode8(lc_.v, hc.v, cc);
+#pragma unroll
+            for (int c = 0; c < 4; ++c) {
+                float8 b = (float8)(a[c].s1, a[c].s2, a[c].s3, a[c].s4, a[c].s5, a[c].s6, a[c].s7, e0.s[c]);
+                float8 d = (float8)(cc[c].s1, cc[c].s2, cc[c].s3, cc[c].s4, cc[c].s5, cc[c].s6, cc[c].s7, e1.s[c]);
+                v[4 + c] = bilinear8(a[c], b, cc[c], d, bfx, bfy);
+            }
+        }
+#endif
         return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc, lc);
     }
-#pragma unroll
-    for (int pl = 0; pl < NPLANES; ++pl) {
-        __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)(k + pl * K) * npx * 4);
+    {
+        __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)k * npx * 4);
 #pragma unroll
         for (int j = 0; j < NL; ++j) {
             ta.s[j] = ub[i00.s[j]]; tb.s[j] = ub[i01.s[j]]; tc.s[j] = ub[i10.s[j]]; td.s[j] = ub[i11.s[j]];
@@ -290,10 +347,25 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
             float8 b = halves_to_float8(convert_uint8((tb.v >> (ulong)(16 * c)) & 0xffffUL));
             float8 cc = halves_to_float8(convert_uint8((tc.v >> (ulong)(16 * c)) & 0xffffUL));
             float8 d = halves_to_float8(convert_uint8((td.v >> (ulong)(16 * c)) & 0xffffUL));
-            v[4 * pl + c] = bilinear8(a, b, cc, d, bfx, bfy);
-            if (pl == 0 && c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
+            v[c] = bilinear8(a, b, cc, d, bfx, bfy);
+            if (c == 3) md = min_depth8(a, b, cc, d, bfx, bfy);
         }
     }
+#if NPLANES == 2
+    {
+        NRM_PLANES(k);
+        U8 l0, h0, l1, h1, l2, h2, l3, h3;
+#pragma unroll
+        for (int j = 0; j < NL; ++j) {
+            l0.s[j] = nlo[i00.s[j]]; h0.s[j] = nhi[i00.s[j]]; l1.s[j] = nlo[i01.s[j]]; h1.s[j] = nhi[i01.s[j]];
+            l2.s[j] = nlo[i10.s[j]]; h2.s[j] = nhi[i10.s[j]]; l3.s[j] = nlo[i11.s[j]]; h3.s[j] = nhi[i11.s[j]];
+        }
+        float8 a[4], b[4], cc[4], d[4];
+        nrm_decode8(l0.v, h0.v, a); nrm_decode8(l1.v, h1.v, b); nrm_decode8(l2.v, h2.v, cc); nrm_decode8(l3.v, h3.v, d);
+#pragma unroll
+        for (int c = 0; c < 4; ++c) v[4 + c] = bilinear8(a[c], b[c], cc[c], d[c], bfx, bfy);
+    }
+#endif
     return finish_reconstruct8(on, live, md, v, Z, w, depth_tol, acc, lc);
 }
 
@@ -330,6 +402,42 @@ FM_INLINE uint finish_reconstruct8(int8 on, uint live, float8 md, float8* v, flo
 }
 
 #ifdef RELIGHT
+// materials.cl lighting_lanes split in two, in its order of operations (contraction off, as
+// there): the light and half vectors of the pixel, once for the K buffers (light_dirs8), then
+// each buffer's Blinn-Phong with them (lit8). The same bits as lighting_x8.
+#pragma OPENCL FP_CONTRACT OFF
+FM_INLINE void light_dirs8(float8 px, float8 py, float8 pz, float3 eye, float3 light_pos, float8* l, float8* h) {
+    float8 lx = light_pos.x - px, ly = light_pos.y - py, lz = light_pos.z - pz;
+    float8 rl = nz_rsqrt_x8(lx * lx + ly * ly + lz * lz);
+    lx = lx * rl; ly = ly * rl; lz = lz * rl;
+    float8 vx = eye.x - px, vy = eye.y - py, vz = eye.z - pz;
+    float8 rv = nz_rsqrt_x8(vx * vx + vy * vy + vz * vz);
+    vx = vx * rv; vy = vy * rv; vz = vz * rv;
+    float8 hx = lx + vx, hy = ly + vy, hz = lz + vz;
+    float8 rh = nz_rsqrt_x8(hx * hx + hy * hy + hz * hz);
+    l[0] = lx; l[1] = ly; l[2] = lz;
+    h[0] = hx * rh; h[1] = hy * rh; h[2] = hz * rh;
+}
+FM_INLINE void lit8(const Material_x8* m, float8 nwx, float8 nwy, float8 nwz, const float8* l, const float8* h,
+                    float3 light_color, float ambient, float8* rgb) {
+    float8 ndl = nwx * l[0] + nwy * l[1] + nwz * l[2];
+    float8 ndh = nwx * h[0] + nwy * h[1] + nwz * h[2];
+    float8 spec = (float8)(0.0f);
+    if (mask_bits8(ndl > 0.0f))  // (no lane lit from the front: spec is 0, no pow)
+        spec = ndl > 0.0f ? m->ks * nz_pow_x8(ndh, m->shininess) : (float8)(0.0f);
+    float8 diff = nz_max_x8(ndl, (float8)(0.0f));
+    rgb[0] = nz_clamp01_x8(m->ar * ambient + light_color.x * (m->ar * diff + spec));
+    rgb[1] = nz_clamp01_x8(m->ag * ambient + light_color.y * (m->ag * diff + spec));
+    rgb[2] = nz_clamp01_x8(m->ab * ambient + light_color.z * (m->ab * diff + spec));
+}
+// The world point of 8 object-space points of one object (g_affine3's order: rows m[0..2]).
+FM_INLINE void affine8(__global const float4* m, float8 x, float8 y, float8 z, float8* wx, float8* wy, float8* wz) {
+    *wx = m[0].x * x + m[0].y * y + m[0].z * z + m[0].w * 1.0f;
+    *wy = m[1].x * x + m[1].y * y + m[1].z * z + m[1].w * 1.0f;
+    *wz = m[2].x * x + m[2].y * y + m[2].z * z + m[2].w * 1.0f;
+}
+#pragma OPENCL FP_CONTRACT ON
+
 // L_t of a buffer's reconstructed static layer v (v[0..2] albedo, v[4..6] the mean of the bumped
 // object-space unit normals, v[7] ks; eq. 12 averages them like colours): pass "shade"'s lighting
 // at frame t. The mean of spread normals is shorter than 1; Toksvig (1994) widens the lobe to
@@ -350,8 +458,7 @@ FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb) {
     m.nx = nx; m.ny = ny; m.nz = nz;  // (unused by the lighting)
     m.shininess = s0 * f;
     m.ks = v[7] * (1.0f + m.shininess) / (1.0f + s0);
-    lighting_x8(&m, wx, wy, wz, c->px, c->py, c->pz, c->eye, c->light, c->light_color, c->ambient,
-                &rgb[0], &rgb[1], &rgb[2]);
+    lit8(&m, wx, wy, wz, c->l, c->h, c->light_color, c->ambient, rgb);
 }
 #endif
 
@@ -361,6 +468,9 @@ FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb) {
 #pragma OPENCL FP_CONTRACT OFF
 FM_INLINE float g_dot3(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
 FM_INLINE float g_dot4(float4 a, float4 b) { return a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w; }
+FM_INLINE float8 g_dot8(float8 ax, float8 ay, float8 az, float8 bx, float8 by, float8 bz) {
+    return ax * bx + ay * by + az * bz;
+}
 #pragma OPENCL FP_CONTRACT ON
 
 FM_INLINE float3 g_affine3(__global const float4* m, float3 p) {
@@ -715,6 +825,19 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     {
         F8 wx, wy, wz, fl, sh, iv[9];
         float3 eye = fr_now[FR_EYE].xyz;
+        if (uniform) {  // one object: its matrices are scalars
+            __global const float4* m = fr_now + FR_OBJ + FR_OBJ_STRIDE * o0;
+            __global const float4* inv = m + 3;
+            affine8(m, lpx.v, lpy.v, lpz.v, &wx.v, &wy.v, &wz.v);
+#pragma unroll
+            for (int r = 0; r < 3; ++r) { iv[3 * r].v = inv[r].x; iv[3 * r + 1].v = inv[r].y; iv[3 * r + 2].v = inv[r].z; }
+            float8 ngx = inv[0].x * nx.v + inv[1].x * ny.v + inv[2].x * nz.v;
+            float8 ngy = inv[0].y * nx.v + inv[1].y * ny.v + inv[2].y * nz.v;
+            float8 ngz = inv[0].z * nx.v + inv[1].z * ny.v + inv[2].z * nz.v;
+            fl.v = g_dot8(ngx, ngy, ngz, eye.x - wx.v, eye.y - wy.v, eye.z - wz.v) < 0.0f ? (float8)(-1.0f)
+                                                                                          : (float8)(1.0f);
+            sh.v = r_shininess[o0];
+        } else
 #pragma unroll
         for (int j = 0; j < NL; ++j) {
             int o = (int)sw.s[j], os = o < 0 ? 0 : o;
@@ -735,6 +858,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         lctx.eye = eye; lctx.light = fr_now[FR_LIGHT].xyz;
         float4 lcw = fr_now[FR_LIGHT_COLOR];
         lctx.light_color = lcw.xyz; lctx.ambient = lcw.w;
+        light_dirs8(lctx.px, lctx.py, lctx.pz, eye, lctx.light, lctx.l, lctx.h);
 #ifdef NATIVE
         F8 sn[4];
 #pragma unroll

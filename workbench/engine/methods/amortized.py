@@ -36,12 +36,14 @@ wherever the scene has silhouettes) adds pass
 "resolve" (shaders/amortized/resolve.cl): next to a failed buffer, a Catmull-Rom history of the
 output, clipped to the 3×3 box of this frame's outputs and kept only where its depth lies within
 the neighbourhood's, is blended in with weight 1 - β (less as the edge moves); elsewhere the output
-is untouched. The history is 8 B/px more state. `edges = off` is the paper's output.
+is untouched. The history is 6 B/px more state. `edges = off` is the paper's output.
 
 State at the paper's precision (§7): 4 half-float RGBA buffers (colour + view depth) = 32 B/px,
 N in two 8-bit ping-pong buffers = 2 B/px, and, only for dynamic shading with `shading = paper`,
-the 4 residuals in one signed 8-bit RGBA buffer = 4 B/px. Relit: 8 half-float RGBA planes
-(albedo + depth, normal + ks) = 64 B/px, and N: 66 B/px. The edge history adds 8 B/px (a half4).
+the 4 residuals in one signed 8-bit RGBA buffer = 4 B/px. Relit: per buffer a half-float RGBA
+plane (albedo + depth) and the mean normal + ks packed in 48 bits (12 bits each; gather.cl
+NRM_PLANES) = 56 B/px, and N: 58 B/px. The edge history adds 6 B/px (rgb in unorm 11/11/10, depth
+as a half): 64 B/px for the relit default with silhouettes (teapot).
 
 | parameter  | default     | meaning                                                           |
 |------------|-------------|-------------------------------------------------------------------|
@@ -68,6 +70,7 @@ from workbench.engine import rng
 from workbench.engine.alpha_table import PHI, SIGMA_JITTER, update_index
 from workbench.engine.alpha_table import load as load_alpha_table
 from workbench.engine.methods.base import Method, Param
+from workbench.gpu.launch import Pass
 
 K = 4
 
@@ -136,7 +139,8 @@ class AmortizedSupersampling(Method):
     def reset(self) -> None:
         g, n = self.r.gpu, self.r.width * self.r.height
         # b_0..b_3 planes: rgb + depth_view; relit: albedo + depth_view, then 4 planes of normal + ks
-        self.buffers = g.zeros(((2 * K if self.relight and not self.native else K) * n * 4,), np.float16)
+        # relit: + K packed normal + ks planes (uint, then ushort: 6 B, gather.cl NRM_PLANES)
+        self.buffers = g.zeros((K * n * (7 if self.relight and not self.native else 4),), np.float16)
         self.n_buf = [g.zeros((n,), np.uint8), g.zeros((n,), np.uint8)]  # N ping-pong
         self.static = g.zeros((2 * n, 4) if self.relight else (1, 4), np.float32)  # the sample's static layer
         self.b_tilde2 = g.zeros((n, 4) if self.relight else (1, 4), np.float32)  # b~'s normal + ks
@@ -149,7 +153,8 @@ class AmortizedSupersampling(Method):
         self.fail = g.empty((n,), np.uint8)
         self.color = g.empty((n, 3), np.float32)  # packed rgb: FrameOutput.color as read
         resolve = self.resolve
-        self.history = [g.zeros((n * 4 if resolve else 4,), np.float16) for _ in range(2)]  # edge history ping-pong
+        # edge history ping-pong: packed rgb (uint) + depth (half), 6 B/px (resolve.cl)
+        self.history = [g.zeros((n * 3 if resolve else 4,), np.float16) for _ in range(2)]
         self.resolved = g.empty((n, 3) if resolve else (1, 3), np.float32)
         self.alpha = g.empty((n,), np.float32)
         self.evals = g.empty((n,), np.uint8)
@@ -165,7 +170,7 @@ class AmortizedSupersampling(Method):
 
     def state_bytes(self) -> int:
         n = self.r.width * self.r.height
-        resolve = 8 * n if self.resolve else 0  # the edge history (half4; the pong is scratch)
+        resolve = 6 * n if self.resolve else 0  # the edge history (packed rgb + half depth; the pong is scratch)
         return int(self.buffers.nbytes) + 2 * n + (4 * n if self.dynamic else 0) + resolve
 
     def alpha_slice(self) -> tuple[np.ndarray, int]:
@@ -217,33 +222,40 @@ class AmortizedSupersampling(Method):
         if not have:
             n_prev.fill(0)
 
-        k_gather = g.kernel("amortized/gather.cl", "gather", defines)
-        g.run("gather", k_gather, (-(-w // 8), h), surf_c.p_obj, surf_c.n_obj, surf_q.p_obj, surf_q.n_obj, sample,
-              frames, lanes, self.buffers, n_prev, np.int32(w), np.int32(h), np.int32(i),
-              np.float32(self.params["depth_tol"]), np.int32(has_buffer), self.b_tilde, self.f_tilde, self.fail,
-              self.aux, self.ring, np.int32(t % K), r.d_shininess, self.b_tilde2, self.static)
+        # Steps 1-3 (§4.2): reproject into every buffer, test depths, reconstruct b̃ and f̃ (eq. 19-20).
+        gather = Pass(g, "amortized/gather.cl", "gather", defines)
+        gather((-(-w // 8), h), r_p_center=surf_c.p_obj, r_n_center=surf_c.n_obj, r_p_quad=surf_q.p_obj,
+               r_n_quad=surf_q.n_obj, r_sample=sample, r_frames=frames, r_lanes=lanes, r_buffers=self.buffers,
+               r_n_prev=n_prev, width=w, height=h, i_t=i, depth_tol=self.params["depth_tol"], has_buffer=has_buffer,
+               rw_b_tilde=self.b_tilde, rw_f_tilde=self.f_tilde, rw_fail=self.fail, rw_aux=self.aux,
+               rw_residual_ring=self.ring, ring_slot=t % K, r_shininess=r.d_shininess, rw_b_tilde2=self.b_tilde2,
+               r_sample_static=self.static)
 
         # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
         extra, extra_base, extra_static = self._adaptive_samples(t)
 
-        if self.dynamic:
-            g.run_1d("residual", g.kernel("amortized/residual.cl", "residual_min"), w * h, self.ring, self.e_min)
-            g.run("residual", g.kernel("amortized/residual.cl", "residual"), (w, h), self.e_min, np.int32(w),
-                  np.int32(h), self.eps_hat)
+        if self.dynamic:  # the residual estimate ε̂ (eq. 24-25): min over the ring, then a 7×7 box
+            Pass(g, "amortized/residual.cl", "residual_min", name="residual").over(
+                w * h, r_residual_ring=self.ring, rw_e_min=self.e_min)
+            Pass(g, "amortized/residual.cl", "residual")((w, h), r_e_min=self.e_min, width=w, height=h,
+                                                        rw_eps_hat=self.eps_hat)
         sl, n_v = self.alpha_slice()
-        k_update = g.kernel("amortized/update.cl", "update", defines)
-        g.run("update", k_update, (-(-w // 8), h), sample, self.b_tilde, self.f_tilde, self.fail, self.aux,
-              extra, extra_base, sl, np.int32(n_v), self.eps_hat, np.float32(self.params["tau_e"]), np.int32(w),
-              np.int32(h), np.int32(i), np.int32(has_buffer), self.buffers, n_next, self.color, self.alpha, self.evals,
-              self.static, self.b_tilde2, extra_static)
+        # Steps 4-5: α from α_τb and α_τε (eq. 26-27), the buffer update (eq. 12) and the output (eq. 20).
+        update = Pass(g, "amortized/update.cl", "update", defines)
+        update((-(-w // 8), h), r_sample=sample, r_b_tilde=self.b_tilde, r_f_tilde=self.f_tilde, r_fail=self.fail,
+               r_aux=self.aux, r_extra=extra, r_extra_base=extra_base, r_alpha_slice=sl, n_v=n_v,
+               r_eps_hat=self.eps_hat, tau_e=self.params["tau_e"], width=w, height=h, i_t=i, has_buffer=has_buffer,
+               rw_buffers=self.buffers, rw_n_next=n_next, rw_color=self.color, rw_alpha=self.alpha,
+               rw_evals=self.evals, r_sample_static=self.static, r_b_tilde2=self.b_tilde2,
+               r_extra_static=extra_static)
         color = self.color
         self.surface = surf_s  # the frame's sample surface (what "resolve" read; kept for tests and tools)
         if self.resolve:
-            g.run("resolve", g.kernel("amortized/resolve.cl", "resolve", defines), (w, h), self.color, self.fail,
-                  surf_s.p_obj, surf_s.n_obj, frames, r.frame(self.last_t if have else t), self.history[0],
-                  np.int32(w), np.int32(h), np.int32(have), np.float32(self.params["beta"]),
-                  np.float32(self.params["depth_tol"]), self.history[1],
-                  self.resolved, local_size=None)
+            resolve = Pass(g, "amortized/resolve.cl", "resolve", defines)  # the edge history (beyond the paper)
+            resolve((-(-w // 8), h), r_color=self.color, r_fail=self.fail, r_p_sample=surf_s.p_obj,
+                    r_n_sample=surf_s.n_obj, r_frame_now=frames, r_frame_prev=r.frame(self.last_t if have else t),
+                    r_history=self.history[0], width=w, height=h, have_history=have, beta=self.params["beta"],
+                    depth_tol=self.params["depth_tol"], rw_history=self.history[1], rw_color_out=self.resolved)
             self.history.reverse()
             color = self.resolved
         self.n_buf.reverse()
