@@ -152,6 +152,9 @@ FM_INLINE float4 halves_to_float4(uint4 u) {  // halves_to_float8 for 4 halves
     (arr)[2].s[(j)] = (v).s2; (arr)[3].s[(j)] = (v).s3; } while (0)
 
 // phi_k (SPEC §11): phi_x = -1/4 for k even, +1/4 for k odd; phi_y = -1/4 for k < 2, +1/4 for k >= 2.
+// The values come from PHI in workbench/engine/alpha_table.py as -D PHI_X0..3, PHI_Y0..3.
+FM_INLINE float phi_x(int k) { return k == 0 ? PHI_X0 : k == 1 ? PHI_X1 : k == 2 ? PHI_X2 : PHI_X3; }
+FM_INLINE float phi_y(int k) { return k == 0 ? PHI_Y0 : k == 1 ? PHI_Y1 : k == 2 ? PHI_Y2 : PHI_Y3; }
 
 // The bilinear blend of texels a (x0, y0), b (x1, y0), c (x0, y1), d (x1, y1), and the smallest
 // depth among the texels of nonzero weight (bilinear_half4_min_depth's, fetch.cl).
@@ -214,7 +217,7 @@ FM_INLINE uint reconstruct8(int k, float8 X, float8 Y, float8 Z, float8 R, int l
                          __global const float4* intr, int width, int height,
                          __global const half* r_buffers, int npx, float depth_tol, float8* acc,
                          const LightCtx* lc) {
-    const float phx = (k & 1) ? 0.25f : -0.25f, phy = (k & 2) ? 0.25f : -0.25f;
+    const float phx = phi_x(k), phy = phi_y(k);
     __global const float* in = (__global const float*)intr;
     float8 iz = inv_depth8(Z);
     float8 sx = in[0 + k] * X * iz + in[8 + k];
@@ -596,7 +599,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     int npx = width * height;
     __global const float4* fr_now = r_frames;
     __global const float4* fr_prev = r_frames + FRAME_STRIDE;
-    const float phx = (i_t & 1) ? 0.25f : -0.25f, phy = (i_t & 2) ? 0.25f : -0.25f;  // phi_i
+    const float phx = phi_x(i_t), phy = phi_y(i_t);  // phi_i
 
     F8 pcx[K], pcy[K], pcz[K], pqx[K], pqy[K], pqz[K], rr[K];
     float a_vx[NL], a_vy[NL], a_np[NL], a_dq[NL];

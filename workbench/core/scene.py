@@ -161,6 +161,8 @@ class Scene:
     events: list[tuple[int, str]] = field(default_factory=list)  # [scene] events: (frame, kind)
     # The user shader files the objects name (workbench/core/user_shaders.py), id USER_BASE + index.
     user_shaders: list[UserShader] = field(default_factory=list)
+    # `[scene] dynamic_shading = true|false`: what the file says, over what the lights and motions imply.
+    dynamic_shading_given: bool | None = None
 
     # {{{ loading
 
@@ -246,7 +248,7 @@ class Scene:
             user_shaders=user_list,
         )
         if head.has("dynamic_shading"):
-            scene._dynamic_override = head.bool("dynamic_shading")
+            scene.dynamic_shading_given = head.bool("dynamic_shading")
         for et in head.list_of_tables("events", default=[]):
             et.reject_unknown({"frame", "kind"})
             scene.events.append((et.int("frame", lo=0), et.str("kind", choices=EVENT_KINDS)))
@@ -271,8 +273,7 @@ class Scene:
         data["camera"] = cam_t.data
         out = Scene(self.name, self.objects, self.lights, Scene.parse_camera(cam_t), self.background,
                     self.ambient, self.source, data)
-        if hasattr(self, "_dynamic_override"):
-            out._dynamic_override = self._dynamic_override
+        out.dynamic_shading_given = self.dynamic_shading_given
         out.events = list(self.events)
         out.user_shaders = list(self.user_shaders)
         return out
@@ -389,8 +390,8 @@ class Scene:
     @property
     def dynamic_shading(self) -> bool:
         """Does shading at a fixed surface point change over time (§6)? Then residuals are needed."""
-        if hasattr(self, "_dynamic_override"):
-            return bool(self._dynamic_override)
+        if self.dynamic_shading_given is not None:
+            return self.dynamic_shading_given
         if any(not light.motion.is_static or light.switch_on_frame is not None for light in self.lights):
             return True
         if any(not o.motion.is_static or o.deform is not None for o in self.objects):

@@ -99,6 +99,13 @@ import numpy as np
 K = 4
 # Subpixel offsets φ_k (x, y) in pixels (§5.1, corrected per SPEC §11).
 PHI = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]])
+
+
+def phi_defines() -> dict[str, str]:
+    """φ_k as the kernels read it (PHI_X0..3, PHI_Y0..3, -D defines): the one source is PHI above."""
+    return {f"PHI_{axis}{k}": f"{PHI[k][j]:g}f" for k in range(len(PHI)) for j, axis in enumerate("XY")}
+
+
 # Irregular update sequence of §5.2 (period 32) and the round-robin of §5.1.
 IRREGULAR = (0, 1, 2, 3, 0, 2, 1, 3, 1, 0, 3, 2, 1, 3, 0, 2,
              2, 3, 0, 1, 2, 0, 3, 1, 3, 2, 1, 0, 3, 1, 2, 0)

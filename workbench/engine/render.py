@@ -23,6 +23,7 @@ from workbench.core import deform, user_shaders
 from workbench.core.materials import material_defines
 from workbench.core.scene import FRAME_LAYOUT, Scene
 from workbench.core.schema import check_size
+from workbench.engine.alpha_table import phi_defines
 from workbench.engine.deforming import DeformingSurfaces
 from workbench.gpu import guard
 from workbench.gpu.context import GpuContext, GpuError, default_context
@@ -32,9 +33,9 @@ from workbench.gpu.launch import Pass
 # Farther hits store this depth, so their reprojection depth test fails and they are re-shaded.
 DEPTH_MAX = 65504.0
 # What every kernel is built with: the frame-record layout, the material ids and parameter slots
-# (workbench/core/materials.py), and the depth clamp shared by the host
-# casts and the depths pass "gather" derives.
-KERNEL_DEFINES = dict(FRAME_LAYOUT, **material_defines(), DEPTH_MAX=f"{DEPTH_MAX}f")
+# (workbench/core/materials.py), the subpixel offsets φ_k (engine/alpha_table.py), and the depth
+# clamp shared by the host casts and the depths pass "gather" derives.
+KERNEL_DEFINES = dict(FRAME_LAYOUT, **material_defines(), **phi_defines(), DEPTH_MAX=f"{DEPTH_MAX}f")
 
 
 @dataclass
