@@ -11,6 +11,10 @@ Every program is built with -cl-fp32-correctly-rounded-divide-sqrt where the dev
 (CL_DEVICE_SINGLE_FP_CONFIG has CL_FP_CORRECTLY_ROUNDED_DIVIDE_SQRT; PoCL does): the bit-exact
 kernel tests assume IEEE division and square root, which OpenCL C otherwise leaves at 2.5 and
 3 ulp. `GpuContext.build_options` lists what every program gets beyond -I and the defines.
+LANES (shaders/common/lanes.cl): every program is also built with -DLANES=1 (one pixel per
+work-item, the GPU form) or -DLANES=8 (eight as float8, PoCL's SIMD form), as `choose_lanes`
+picks for the device; `WORKBENCH_LANES=1|8` overrides it. `GpuContext.lanes` is the choice and
+`local_1d`, `scan_group`, `scan_chunk` the local sizes that go with the device.
 Programs are built from shaders/ with `-I shaders/` so kernels include shared helpers, and are
 cached per (file, defines) for the life of the process (PoCL keeps its own binary cache on disk).
 Every launch goes through `GpuContext.run`, which records an OpenCL profiling event under a pass
@@ -33,7 +37,8 @@ from workbench.core.errors import build_error_line
 from workbench.gpu import guard
 
 SHADER_DIR = Path(str(files("workbench.shaders")))  # package data (top-level shaders/ in the tree)
-LOCAL_1D = 64  # work-group size of every 1-D pass
+LOCAL_1D = 64  # work-group size of every 1-D pass on a CPU device (GpuContext.local_1d)
+LOCAL_1D_GPU = 256  # on a GPU (at most the device's max work-group size)
 
 
 class GpuError(RuntimeError):
@@ -47,6 +52,7 @@ class GpuError(RuntimeError):
 
 ENV = "WORKBENCH_CL_DEVICE"
 OPTIONS_ENV = "WORKBENCH_CL_OPTIONS"
+LANES_ENV = "WORKBENCH_LANES"
 _TYPES = (("CPU", cl.device_type.CPU), ("GPU", cl.device_type.GPU), ("accelerator", cl.device_type.ACCELERATOR),
           ("custom", getattr(cl.device_type, "CUSTOM", 0)))
 
@@ -76,6 +82,35 @@ def exactness_options(d: cl.Device) -> list[str]:
     except cl.Error:  # a device that does not answer the query: build as before
         return []
     return [CORRECT_DIVIDE_SQRT] if config & int(cl.device_fp_config.CORRECTLY_ROUNDED_DIVIDE_SQRT) else []
+
+
+def choose_lanes(info: DeviceInfo, override: str | None = None) -> int:
+    """LANES for a device: `override` ("1" or "8", e.g. $WORKBENCH_LANES) if given, else 8 on a CPU
+    device (PoCL runs a work-group as a loop that LLVM vectorizes only for bodies without calls;
+    our materials and Box-Muller have calls, so the float8 form is the SIMD, 4-6x faster) and 1
+    elsewhere (a GPU's SIMT lanes are the work-items: one pixel each keeps registers low)."""
+    if override is not None and override.strip():
+        v = override.strip()
+        if v not in ("1", "8"):
+            raise GpuError(f"{LANES_ENV} must be 1 or 8, not {v!r}")
+        return int(v)
+    return 8 if "CPU" in info.type.split("/") else 1
+
+
+def local_sizes(info: DeviceInfo) -> tuple[int, int]:
+    """(local size of 1-D passes and of the scan's work-groups, pixels per scan work-item): on a CPU
+    64 work-items of 64 pixels (few barrier regions per group), on a GPU 256 (capped at the
+    device's limit, a power of two) of 16 pixels (four words read per work-item)."""
+    if "CPU" in info.type.split("/"):
+        return LOCAL_1D, 64
+    try:
+        most = int(info.device.max_work_group_size)
+    except cl.Error:
+        most = LOCAL_1D
+    size = LOCAL_1D_GPU
+    while size > most:
+        size //= 2
+    return max(size, 1), 16
 
 
 def _device_type(d: cl.Device) -> str:
@@ -162,7 +197,7 @@ class PassTimer:
 class GpuContext:
     """OpenCL context, profiling queue, program cache and kernel launcher."""
 
-    def __init__(self, device: str | None = None, options: str | None = None) -> None:
+    def __init__(self, device: str | None = None, options: str | None = None, lanes: int | None = None) -> None:
         spec = device if device is not None else os.environ.get(ENV)
         # Extra build options for every program (e.g. -cl-fast-relaxed-math): the same device then
         # rounds as another would, and reports itself as another (device_name carries them).
@@ -172,6 +207,9 @@ class GpuContext:
         # What every program is built with beyond -I and the defines: the device's exactness
         # options, then the user's (which come last, so they can change what comes before).
         self.build_options = exactness_options(self.device) + self.options
+        self.lanes = choose_lanes(self.info, str(lanes) if lanes is not None else os.environ.get(LANES_ENV))
+        self.local_1d, self.scan_chunk = local_sizes(self.info)
+        self.scan_group = self.local_1d
         try:
             self.ctx = cl.Context([self.device])
             self.queue = cl.CommandQueue(
@@ -203,7 +241,7 @@ class GpuContext:
             source = src_path.read_text()
             opts = [f"-I{SHADER_DIR}"]
             opts += [f"-D{k}={v}" for k, v in key[1]]
-            opts += self.build_options
+            opts += [f"-DLANES={self.lanes}"] + self.build_options
             try:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")  # pyopencl echoes non-empty build logs
@@ -248,7 +286,7 @@ class GpuContext:
         return ev
 
     def run_1d(self, pass_name: str, kernel: cl.Kernel, n: int, *args: object, per_item: int = 1) -> cl.Event:
-        """Launch over n items padded to a multiple of LOCAL_1D with that fixed local size.
+        """Launch over n items padded to a multiple of `local_1d` with that fixed local size.
 
         PoCL JIT-compiles a kernel once per (global, local) shape it picks for local_size=None,
         and a pass whose item count changes every frame (adaptive samples) would recompile every
@@ -256,8 +294,8 @@ class GpuContext:
         `per_item` is how many of the n items one work-item handles.
         """
         items = -(-n // per_item)
-        padded = -(-items // LOCAL_1D) * LOCAL_1D
-        return self.run(pass_name, kernel, (padded,), *args, np.int32(n), local_size=(LOCAL_1D,))
+        padded = -(-items // self.local_1d) * self.local_1d
+        return self.run(pass_name, kernel, (padded,), *args, np.int32(n), local_size=(self.local_1d,))
 
     def take_timings(self) -> dict[str, float]:
         """Milliseconds per pass since the last call (waits for the queued work)."""
@@ -306,14 +344,16 @@ def default_context() -> GpuContext:
 
 def use_device(spec: str | None) -> GpuContext:
     """Open the device `spec` names (None: $WORKBENCH_CL_DEVICE, else the default), with the build
-    options of $WORKBENCH_CL_OPTIONS, now, as the process-wide context every later Renderer uses;
+    options of $WORKBENCH_CL_OPTIONS and the LANES of $WORKBENCH_LANES (else the probe's), now, as
+    the process-wide context every later Renderer uses;
     raises GpuError before anything renders.
     A spec given here is also put into $WORKBENCH_CL_DEVICE (as its exact name), so the processes
     a command starts (the GUI's render processes, a local Dask cluster) open the same device."""
     global _DEFAULT
     info = _pick(spec if spec is not None else os.environ.get(ENV))
     options = os.environ.get(OPTIONS_ENV, "").split()
-    if _DEFAULT is None or _DEFAULT.info.spec != info.spec or _DEFAULT.options != options:
+    lanes = choose_lanes(info, os.environ.get(LANES_ENV))
+    if _DEFAULT is None or _DEFAULT.info.spec != info.spec or _DEFAULT.options != options or _DEFAULT.lanes != lanes:
         _DEFAULT = GpuContext(info.spec)
     if spec is not None:
         os.environ[ENV] = info.spec

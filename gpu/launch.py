@@ -4,8 +4,8 @@
 its program source (gpu/guard.parse_signature). A call gives every argument by the name the
 kernel declares: a missing or unknown name is a TypeError naming the pass and the argument;
 Python numbers become the kernel's scalar type (int -> np.int32, uint -> np.uint32, float ->
-np.float32, ...; a bool is 0 or 1 for an integer), so a method never writes np.int32(...) by hand or counts positions; buffers
-(cl.Buffer, pyopencl arrays) pass through. Launches go through GpuContext.run, so profiling
+np.float32, ...; a bool is 0 or 1 for an integer), so a method never writes np.int32(...) by hand or
+counts positions; buffers (cl.Buffer, pyopencl arrays) pass through. Launches go through GpuContext.run, so profiling
 events and the kernel guard see them as before.
 
     update = Pass(g, "taa/update.cl", "taa_update", r.defines, name="update")

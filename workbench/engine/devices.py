@@ -7,12 +7,27 @@ from __future__ import annotations
 import sys
 
 from workbench.gpu import guard
-from workbench.gpu.context import ENV, LOCAL_1D, SHADER_DIR, GpuError, default_device, devices, use_device
+from workbench.gpu.context import (
+    ENV,
+    LOCAL_1D,
+    SHADER_DIR,
+    GpuError,
+    default_context,
+    default_device,
+    devices,
+    use_device,
+)
 from workbench.gpu.context import _pick as pick
 from workbench.gpu.guard import NonFiniteOutput
 
-__all__ = ["ENV", "LOCAL_1D", "SHADER_DIR", "GpuError", "NonFiniteOutput", "default_device", "devices", "enable_guard",
-           "failure_line", "pick", "use_device"]
+__all__ = ["ENV", "LOCAL_1D", "SHADER_DIR", "GpuError", "NonFiniteOutput", "default_device", "describe", "devices",
+           "enable_guard", "failure_line", "pick", "use_device"]
+
+
+def describe() -> str:
+    """The device every Renderer uses, as reports name it: name (type), LANES, 1-D local size."""
+    g = default_context()
+    return f"{g.device_name} ({g.info.type}), LANES {g.lanes}, local size {g.local_1d}"
 
 
 def enable_guard() -> None:

@@ -226,7 +226,7 @@ def run(session: Session, *, renderer: Renderer | None = None,
     rows.sort(key=lambda row: (labels.index(row.method), row.frame))  # reports list method by method
     return RunResult(session, r.gpu.device_name, rows, state, qf, showcase, showcase_t,
                      statistics.median(gt_times) if gt_times else None, maps, sweep, settings, device,
-                     held_device_bytes(r), r.gpu.info.type, list(r.gpu.build_options), params)
+                     held_device_bytes(r), r.gpu.info.type, list(r.gpu.build_options), params, r.gpu.lanes)
 
 
 # }}}

@@ -56,6 +56,7 @@ class RunResult:
     device_type: str | None = None  # the OpenCL device type (CPU, GPU, ...); None where unknown (a replay)
     build_options: list[str] | None = None  # what every program was built with beyond -I and the defines
     params: dict[str, dict[str, Any]] | None = None  # method key -> the parameters run (a swept α included)
+    lanes: int | None = None  # LANES the kernels were built with (1 or 8); None where unknown (a replay)
 
     def summary(self) -> dict[str, Any]:
         s = self.session
@@ -66,6 +67,7 @@ class RunResult:
             "device": self.device,
             "device_type": self.device_type,
             "build_options": self.build_options,
+            "lanes": self.lanes,
             "scene": s.scene.name,
             "quality_frames": self.quality_frames,
             "quality_every": s.quality_every,

@@ -630,7 +630,9 @@ def profile(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool =
             parts.append(f"amortized: {ratio[0]['ms_vs_noaa']:.2f}× noaa, 1/{1 / ratio[0]['ms_vs_ss4']:.1f} of ss4 "
                          "(sums of passes).\n")
         parts.append("Shader evaluation rate:\n\n" + rate_markdown(shader_rate(s, srows)))
-    md = "\n".join(parts)
+    from workbench.engine.devices import describe
+
+    md = f"Device: {describe()}\n\n" + "\n".join(parts)
     write_atomic(out_dir / "profile.csv", rows_csv(rows))
     write_atomic(out_dir / "profile.md", md.encode())
     return md

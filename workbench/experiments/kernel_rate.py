@@ -10,7 +10,7 @@ again and again, timed by OpenCL profiling events: nothing but shading. Against 
   shading (ray casts, surface reconstruction, reprojection passes, host work).
 
 The loop also runs the kernel at other work-group sizes than the fixed one every pass uses
-(gpu/context.py LOCAL_1D), to show that choice suits the CPU device.
+(GpuContext.local_1d), to show that choice suits the device.
 """
 
 from __future__ import annotations
@@ -20,12 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from workbench.engine.devices import LOCAL_1D
 from workbench.engine.render import Renderer
 from workbench.engine.session import Session
 
 LOCAL_SIZES = (8, 32, 64, 256)
-LANES = 8  # samples per work-item in shade.cl
 
 
 def plain_shade_rate(r: Renderer, t: int, launches: int = 7, local_sizes: tuple[int, ...] = LOCAL_SIZES
@@ -38,7 +36,7 @@ def plain_shade_rate(r: Renderer, t: int, launches: int = 7, local_sizes: tuple[
     g.take_timings()
     res: dict[str, Any] = {"samples": surf.n, "by_local_size": {}}
     for local in local_sizes:
-        items = -(-surf.n // LANES)
+        items = -(-surf.n // g.lanes)  # samples per work-item in shade.cl
         padded = -(-items // local) * local
         args = dict(r_p_obj=surf.p_obj, r_n_obj=surf.n_obj, r_frame=frame, r_material=r.d_material,
                     r_params=r.d_params, rw_color=out, rw_static=r.no_static, n=surf.n)
@@ -50,7 +48,7 @@ def plain_shade_rate(r: Renderer, t: int, launches: int = 7, local_sizes: tuple[
             ms.append(g.take_timings()["shade"])
         m = statistics.median(ms)
         res["by_local_size"][local] = {"ms": m, "samples_per_s": surf.n / (m * 1e-3)}
-    # The shipped launch (Renderer.shade, run_1d at LOCAL_1D): the reference for every comparison.
+    # The shipped launch (Renderer.shade, run_1d at local_1d): the reference for every comparison.
     ms = []
     for _ in range(launches):
         r.shade(t, surf, out)
@@ -58,7 +56,8 @@ def plain_shade_rate(r: Renderer, t: int, launches: int = 7, local_sizes: tuple[
     r.take_counts()
     res["ms"] = statistics.median(ms)
     res["samples_per_s"] = surf.n / (res["ms"] * 1e-3)
-    res["local_size"] = LOCAL_1D
+    res["local_size"] = g.local_1d
+    res["lanes"] = g.lanes
     return res
 
 

@@ -371,7 +371,13 @@ def setting_run(session, renderer, setting: tuple[str, str, dict[str, Any]], ref
               ground_truth=refs)
     label = setting[0]
     return {"device": res.device, "rows": res.rows, "state_bytes": res.state_bytes, "showcase": res.showcase[label],
-            "maps": res.maps.get(label, {}), "device_type": res.device_type, "build_options": res.build_options}
+            "maps": res.maps.get(label, {}), "device_type": res.device_type, "build_options": res.build_options,
+            "lanes": res.lanes}
+
+
+def _same(values: list[Any]) -> Any:
+    """The one value every worker reported, else None (workers that built with different LANES)."""
+    return values[0] if values and all(v == values[0] for v in values) else None
 
 
 def run_settings(session, settings: list[tuple[str, str, dict[str, Any]]], client, flicker_pairs: bool = True,
@@ -405,7 +411,7 @@ def run_settings(session, settings: list[tuple[str, str, dict[str, Any]]], clien
                      statistics.median(gt_ms.values()) if gt_ms else None,
                      {label: p["maps"] for (label, _, _), p in zip(settings, parts)}, None, list(settings),
                      device_type="; ".join(sorted({p["device_type"] or "?" for p in parts})),
-                     build_options=options)
+                     build_options=options, lanes=_same([p["lanes"] for p in parts]))
 
 
 def jittered_alpha_psnr(session, renderer, alpha: float, refs: dict[int, np.ndarray]) -> float:
