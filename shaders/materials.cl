@@ -357,6 +357,38 @@ NZ_INLINE void lighting_x8(const Material_x8* m, float8 nwx, float8 nwy, float8 
 
 // }}}
 
+// {{{ LANES API: the one-sample or the eight-lane form, as the build's LANES (common/lanes.cl)
+
+// For passes written once in lane types (shade.cl):
+//   MaterialL   Material_lanes (scalar fields) or Material_x8
+//   void material_static_L(intL kind, floatL px, py, pz, nx, ny, nz, __global const float* prm,
+//                          intL off, MaterialL* m)      lane l's parameters at prm + off[l]
+//   void lighting_L(const MaterialL* m, floatL nwx, nwy, nwz, floatL px, py, pz, float3 eye,
+//                   float3 light_pos, float3 light_color, float ambient, floatL* r, g, b)
+// Both forms give the same bits lane by lane (see above), so LANES = 1 and 8 shade alike.
+#ifdef LANES
+#include "common/lanes.cl"
+#if LANES == 8
+typedef Material_x8 MaterialL;
+#define material_static_L material_static_x8
+#define lighting_L lighting_x8
+#else
+typedef Material_lanes MaterialL;
+NZ_INLINE void material_static_L(int kind, float px, float py, float pz, float nx, float ny, float nz,
+                                 __global const float* prm, int off, MaterialL* m)
+{
+    Material s;
+    material_static(kind, (float3)(px, py, pz), (float3)(nx, ny, nz), prm + off, &s);
+    m->ar = s.albedo.x; m->ag = s.albedo.y; m->ab = s.albedo.z;
+    m->nx = s.normal.x; m->ny = s.normal.y; m->nz = s.normal.z;
+    m->ks = s.ks; m->shininess = s.shininess;
+}
+#define lighting_L lighting_lanes
+#endif
+#endif
+
+// }}}
+
 #pragma OPENCL FP_CONTRACT DEFAULT
 
 #endif // MATERIALS_CL

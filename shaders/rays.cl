@@ -10,21 +10,25 @@
 // list mode: ray j is pixel p = r_items[j] / 4 with k = r_items[j] % 4. g = σ·Box–Muller(u1, u2),
 // u1 and u2 the top 24 bits of words 2(p mod 2) and 2(p mod 2) + 1 of Philox4x32-10(counter =
 // (⌊p/2⌋·4 + k, t, 0, 0), key): a counter-based draw, so g depends on (seed, stream, t, p, k)
-// only, never on draw order, and a frame's pixel pairs share one Philox call.
+// only, never on draw order.
 //
-// Why on the device: NumPy's Philox standard_normal took 7.8 ms per 512×384 frame on the host
-// and the float32 ray build another 1.5 ms; this pass does both in about 1.5 ms. Eight rays per
-// work-item as uint8/float8: PoCL does not vectorize a one-ray work-item that calls log/sincos.
+// LANES rays per work-item (common/lanes.cl). Why on the device: NumPy's Philox standard_normal
+// took 7.8 ms per 512×384 frame on the host and the float32 ray build another 1.5 ms; this pass
+// does both in about 1.5 ms at LANES = 8 (PoCL does not vectorize a one-ray work-item that calls
+// log/sincos). LANES = 1 and 8 give the same bits (tests/test_rays.py).
 
 #include "common/frame.cl"
+#include "common/lanes.cl"
 
 #define PHILOX_M0 0xD2511F53u
 #define PHILOX_M1 0xCD9E8D57u
 #define PHILOX_W0 0x9E3779B9u
 #define PHILOX_W1 0xBB67AE85u
 
-// One Philox4x32 round (Salmon et al. 2011): two 32×32→64 products, the halves swapped and xored.
-// The products as ulong lanes (one vpmuludq each): mul_hi(uint8) made the pass 1.3× slower.
+// {{{ Philox4x32-10 (Salmon et al. 2011) on uint##N counters (N empty: one counter)
+
+// One round: two 32×32→64 products, the halves swapped and xored. The products as ulong lanes
+// (one vpmuludq each): mul_hi(uint8) made the pass 1.3× slower on PoCL.
 #define PHILOX4X32_10(N, c0, c1, c2, c3, key0, key1)                                                    \
     do {                                                                                               \
         uint k0_ = (key0), k1_ = (key1);                                                               \
@@ -42,56 +46,91 @@
         }                                                                                              \
     } while (0)
 
+#if LANES == 8
+#define PHILOX_L(c0, c1, c2, c3, key0, key1) PHILOX4X32_10(8, c0, c1, c2, c3, key0, key1)
+#else
+#define PHILOX_L(c0, c1, c2, c3, key0, key1) PHILOX4X32_10(, c0, c1, c2, c3, key0, key1)
+#endif
+
+// }}}
+
+// {{{ the recipe
+
+// The Philox words (u1, u2) of ray (pixel pix, quadrant k): words 2(p mod 2), 2(p mod 2) + 1 of
+// the counter (⌊p/2⌋·4 + k, t, 0, 0).
+inline void jitter_words(intL pix, intL k, uint t, uint key0, uint key1, uintL* w_u1, uintL* w_u2) {
+    uintL c0 = as_uintL((pix >> 1) * 4 + k), c1 = (uintL)t, c2 = (uintL)0u, c3 = (uintL)0u;
+    PHILOX_L(c0, c1, c2, c3, key0, key1);
+    intL odd = (pix & 1) != 0;
+    *w_u1 = odd ? c2 : c0;
+    *w_u2 = odd ? c3 : c1;
+}
+
+#if LANES == 8
+// Frame mode at 8 lanes: pixels j0..j0+7 (j0 even) are 4 pairs, one Philox call per pair (its
+// words 0, 1 for the even pixel, 2, 3 for the odd one): the same words as jitter_words.
+inline void jitter_words_pairs(int j0, int quad, uint t, uint key0, uint key1, uint8* w_u1, uint8* w_u2) {
+    uint4 c0 = convert_uint4(((j0 >> 1) + (int4)(0, 1, 2, 3)) * 4 + quad), c1 = (uint4)t;
+    uint4 c2 = (uint4)0u, c3 = (uint4)0u;
+    PHILOX4X32_10(4, c0, c1, c2, c3, key0, key1);
+    *w_u1 = (uint8)(c0.s0, c2.s0, c0.s1, c2.s1, c0.s2, c2.s2, c0.s3, c2.s3);
+    *w_u2 = (uint8)(c1.s0, c3.s0, c1.s1, c3.s1, c1.s2, c3.s2, c1.s3, c3.s3);
+}
+#endif
+
+// Step 1 (§6.4): the sample position x = x_c + φ_k + g, x_c the pixel center, g = σ·(r cos θ,
+// r sin θ), r = sqrt(−2 ln u1), θ = 2π u2 (Box–Muller), u1 in (0, 1] so ln u1 is finite.
+inline void sample_position(intL pix, intL k, uintL w_u1, uintL w_u2, float sigma, int width,
+                            floatL* x, floatL* y) {
+    const float inv24 = 1.0f / 16777216.0f;
+    floatL u1 = convert_floatL(w_u1 >> 8) * inv24 + inv24;  // (0, 1]
+    floatL u2 = convert_floatL(w_u2 >> 8) * inv24;          // [0, 1)
+    floatL radius = sigma * sqrt(-2.0f * log(u1));
+    floatL c;
+    floatL s = sincos(6.2831853071795865f * u2, &c);
+    floatL phx = PHI_X(k), phy = PHI_Y(k);
+    intL py = pix / width, px = pix - py * width;
+    *x = convert_floatL(px) + 0.5f + phx + radius * c;
+    *y = convert_floatL(py) + 0.5f + phy + radius * s;
+}
+
+// }}}
+
 __kernel void rays(__global const float4* r_frame, __global const int* r_items, int quad, int width, uint key0,
                    uint key1, uint t, float sigma, __global float* rw_rays, int n) {
-    int j0 = get_global_id(0) * 8;
+    int j0 = get_global_id(0) * LANES;
     if (j0 >= n) return;  // launches are padded to a fixed local size (see gpu/context.py run_1d)
-    int8 pix, k;
-    uint8 w_u1, w_u2;  // the Philox words of u1 and u2
-    if (quad >= 0) {
-        // Pixels j0..j0+7 (lanes past n are computed and not stored) are 4 pairs: one Philox
-        // call per pair, its words 0, 1 for the even pixel and 2, 3 for the odd one.
-        pix = j0 + (int8)(0, 1, 2, 3, 4, 5, 6, 7);
-        k = (int8)(quad);
-        uint4 c0 = convert_uint4(((j0 >> 1) + (int4)(0, 1, 2, 3)) * 4 + quad), c1 = (uint4)t;
-        uint4 c2 = (uint4)0u, c3 = (uint4)0u;
-        PHILOX4X32_10(4, c0, c1, c2, c3, key0, key1);
-        w_u1 = (uint8)(c0.s0, c2.s0, c0.s1, c2.s1, c0.s2, c2.s2, c0.s3, c2.s3);
-        w_u2 = (uint8)(c1.s0, c3.s0, c1.s1, c3.s1, c1.s2, c3.s2, c1.s3, c3.s3);
+    intL pix, k;
+    uintL w_u1, w_u2;  // the Philox words of u1 and u2
+    if (quad >= 0) {  // frame mode: lanes past n are computed and not stored
+        pix = j0 + LANE_IOTA;
+        k = (intL)(quad);
+#if LANES == 8
+        jitter_words_pairs(j0, quad, t, key0, key1, &w_u1, &w_u2);
+#else
+        jitter_words(pix, k, t, key0, key1, &w_u1, &w_u2);
+#endif
     } else {
-        int it[8];
-        for (int l = 0; l < 8; ++l) it[l] = r_items[j0 + l < n ? j0 + l : n - 1];
-        int8 item = vload8(0, it);
+        int it[LANES];
+        for (int l = 0; l < LANES; ++l) it[l] = r_items[j0 + l < n ? j0 + l : n - 1];
+        intL item = vloadL(0, it);
         pix = item >> 2;
         k = item & 3;
-        uint8 c0 = as_uint8((pix >> 1) * 4 + k), c1 = (uint8)t, c2 = (uint8)0u, c3 = (uint8)0u;
-        PHILOX4X32_10(8, c0, c1, c2, c3, key0, key1);
-        int8 odd = (pix & 1) != 0;
-        w_u1 = odd ? c2 : c0;
-        w_u2 = odd ? c3 : c1;
+        jitter_words(pix, k, t, key0, key1, &w_u1, &w_u2);
     }
-    const float inv24 = 1.0f / 16777216.0f;
-    float8 u1 = convert_float8(w_u1 >> 8) * inv24 + inv24;  // (0, 1]: log(u1) is finite
-    float8 u2 = convert_float8(w_u2 >> 8) * inv24;          // [0, 1)
-    float8 radius = sigma * sqrt(-2.0f * log(u1));
-    float8 c;
-    float8 s = sincos(6.2831853071795865f * u2, &c);
+    floatL x, y;
+    sample_position(pix, k, w_u1, w_u2, sigma, width, &x, &y);
 
-    // φ_k (SPEC §11): x −¼ for k = 0, 2, +¼ for k = 1, 3; y −¼ for k = 0, 1, +¼ for k = 2, 3.
-    float8 phx = convert_float8(k & 1) * 0.5f - 0.25f, phy = convert_float8(k >> 1) * 0.5f - 0.25f;
-    int8 py = pix / width, px = pix - py * width;
-    float8 x = convert_float8(px) + 0.5f + phx + radius * c;
-    float8 y = convert_float8(py) + 0.5f + phy + radius * s;
-
+    // The ray: origin eye, direction R^T K^-1 [x, y, 1] (unnormalized: t_hit is the view depth).
     float4 intr = r_frame[FR_INTR];
-    float8 a = (x - intr.z) / intr.x, b = (y - intr.w) / intr.y;
+    floatL a = (x - intr.z) / intr.x, b = (y - intr.w) / intr.y;
     float3 r0 = r_frame[FR_CAM + 0].xyz, r1 = r_frame[FR_CAM + 1].xyz, r2 = r_frame[FR_CAM + 2].xyz;
-    float dx[8], dy[8], dz[8];
-    vstore8(a * r0.x + b * r1.x + r2.x, 0, dx);
-    vstore8(a * r0.y + b * r1.y + r2.y, 0, dy);
-    vstore8(a * r0.z + b * r1.z + r2.z, 0, dz);
+    float dx[LANES], dy[LANES], dz[LANES];
+    vstoreL(a * r0.x + b * r1.x + r2.x, 0, dx);
+    vstoreL(a * r0.y + b * r1.y + r2.y, 0, dy);
+    vstoreL(a * r0.z + b * r1.z + r2.z, 0, dz);
     float3 eye = r_frame[FR_EYE].xyz;
-    for (int l = 0; l < 8 && j0 + l < n; ++l) {
+    for (int l = 0; l < LANES && j0 + l < n; ++l) {
         __global float* o = rw_rays + 6 * (size_t)(j0 + l);
         o[0] = eye.x;
         o[1] = eye.y;

@@ -3,20 +3,49 @@
 // reads  r_p_obj, r_n_obj (from pass "surface"), r_frame (frame record of the sample's frame),
 //        r_material (int per object: MaterialInfo.id), r_params (8 floats per object)
 // writes rw_color (float4: rgb, w = depth_view; background colour and depth 0 on a miss)
-// Static layer: material_static_x8() (albedo, bump); dynamic layer: lighting_x8() at frame t.
+// Static layer: material_static_L() (albedo, bump); dynamic layer: lighting_L() at frame t.
 // STATIC_OUT (amortized supersampling's shading = relight / static, §6 intro): also writes
 // rw_static (an unused dummy otherwise), two float4 per sample: [2i] albedo rgb, depth_view; [2i + 1] the bumped
 // object-space normal (unit, not flipped to the camera's side), ks. Zero on a miss.
 //
-// Eight samples per work-item through the explicit 8-lane forms of shaders/materials.cl: on
-// PoCL a one-sample material never vectorizes across work-items, the 8-lane form runs 4-6×
-// faster per sample (see materials.cl). Lanes past n or on background run the material on a
-// dummy point and are not stored as shaded.
+// LANES samples per work-item (common/lanes.cl): one on a GPU; eight on PoCL, through the
+// 8-lane forms of shaders/materials.cl (a one-sample material never vectorizes across
+// work-items there; the 8-lane form runs 4-6× faster per sample). Both give the same bits.
+// Lanes past n or on background run the material on a dummy point and are not stored.
 
 #include "common/frame.cl"
 #include "materials.cl"
 
-#define LANES 8
+// {{{ the recipe
+
+// Lane l's sample: object-space point and normal, its object (-1: background), and the
+// material (kind, parameter offset) to run there (object 0's for background lanes).
+inline void load_sample(__global const float4* r_p_obj, __global const float4* r_n_obj,
+                        __global const int* r_material, int i, int n, float* px, float* py, float* pz,
+                        float* nx, float* ny, float* nz, int* obj, int* kind, int* off) {
+    float4 P = (i < n) ? r_p_obj[i] : (float4)(0.0f, 0.0f, 0.0f, -1.0f);
+    float4 N = (i < n) ? r_n_obj[i] : (float4)(0.0f, 0.0f, 1.0f, 0.0f);
+    int o = (int)P.w;
+    int os = o < 0 ? 0 : o;
+    *px = P.x; *py = P.y; *pz = P.z;
+    *nx = N.x; *ny = N.y; *nz = N.z;
+    *obj = o;
+    *kind = r_material[os];
+    *off = 8 * os;
+}
+
+// The lit side: the bumped normal b and the point in world space, the normal flipped to the
+// side the camera sees (two-sided surfaces; n is the geometric normal).
+inline void to_world(__global const float4* r_frame, int obj, float3 p, float3 n, float3 b, float3* pw,
+                     float3* nw) {
+    int os = obj < 0 ? 0 : obj;
+    float3 eye = r_frame[FR_EYE].xyz;
+    *pw = obj_to_world(r_frame, os, p);
+    *nw = normal_to_world(r_frame, os, b);
+    if (dot(normal_to_world(r_frame, os, n), eye - *pw) < 0.0f) *nw = -*nw;
+}
+
+// }}}
 
 __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_obj,
                     __global const float4* r_frame, __global const int* r_material,
@@ -27,53 +56,45 @@ __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_o
     if (base >= n) return;  // launches are padded to a fixed local size (see gpu/context.py run_1d)
     float px[LANES], py[LANES], pz[LANES], nx[LANES], ny[LANES], nz[LANES];
     int kind[LANES], off[LANES], obj[LANES];
-    for (int k = 0; k < LANES; ++k) {
-        int i = base + k;
-        float4 P = (i < n) ? r_p_obj[i] : (float4)(0.0f, 0.0f, 0.0f, -1.0f);
-        float4 N = (i < n) ? r_n_obj[i] : (float4)(0.0f, 0.0f, 1.0f, 0.0f);
-        int o = (int)P.w;
-        obj[k] = o;
-        int os = o < 0 ? 0 : o;  // background lanes shade object 0's material at a dummy point
-        px[k] = P.x; py[k] = P.y; pz[k] = P.z;
-        nx[k] = N.x; ny[k] = N.y; nz[k] = N.z;
-        kind[k] = r_material[os];
-        off[k] = 8 * os;
-    }
-    Material_x8 m;
-    material_static_x8(vload8(0, kind), vload8(0, px), vload8(0, py), vload8(0, pz), vload8(0, nx),
-                       vload8(0, ny), vload8(0, nz), r_params, vload8(0, off), &m);
+    for (int l = 0; l < LANES; ++l)
+        load_sample(r_p_obj, r_n_obj, r_material, base + l, n, &px[l], &py[l], &pz[l], &nx[l], &ny[l], &nz[l],
+                    &obj[l], &kind[l], &off[l]);
+
+    // Static layer (§6): albedo, bumped normal, ks, shininess.
+    MaterialL m;
+    material_static_L(vloadL(0, kind), vloadL(0, px), vloadL(0, py), vloadL(0, pz), vloadL(0, nx),
+                      vloadL(0, ny), vloadL(0, nz), r_params, vloadL(0, off), &m);
     float bx[LANES], by[LANES], bz[LANES];
-    vstore8(m.nx, 0, bx); vstore8(m.ny, 0, by); vstore8(m.nz, 0, bz);
-#ifdef STATIC_OUT
-    float ar[LANES], ag[LANES], ab[LANES], ks[LANES];
-    vstore8(m.ar, 0, ar); vstore8(m.ag, 0, ag); vstore8(m.ab, 0, ab); vstore8(m.ks, 0, ks);
-#endif
+    vstoreL(m.nx, 0, bx); vstoreL(m.ny, 0, by); vstoreL(m.nz, 0, bz);
+
+    // Dynamic layer at frame t: Blinn-Phong in world space.
     float wx[LANES], wy[LANES], wz[LANES], nwx[LANES], nwy[LANES], nwz[LANES];
-    float3 eye = r_frame[FR_EYE].xyz;
-    for (int k = 0; k < LANES; ++k) {
-        int os = obj[k] < 0 ? 0 : obj[k];
-        float3 pw = obj_to_world(r_frame, os, (float3)(px[k], py[k], pz[k]));
-        float3 nw = normal_to_world(r_frame, os, (float3)(bx[k], by[k], bz[k]));
-        // Two-sided surfaces: light the side the camera sees.
-        if (dot(normal_to_world(r_frame, os, (float3)(nx[k], ny[k], nz[k])), eye - pw) < 0.0f) nw = -nw;
-        wx[k] = pw.x; wy[k] = pw.y; wz[k] = pw.z;
-        nwx[k] = nw.x; nwy[k] = nw.y; nwz[k] = nw.z;
+    for (int l = 0; l < LANES; ++l) {
+        float3 pw, nw;
+        to_world(r_frame, obj[l], (float3)(px[l], py[l], pz[l]), (float3)(nx[l], ny[l], nz[l]),
+                 (float3)(bx[l], by[l], bz[l]), &pw, &nw);
+        wx[l] = pw.x; wy[l] = pw.y; wz[l] = pw.z;
+        nwx[l] = nw.x; nwy[l] = nw.y; nwz[l] = nw.z;
     }
     float4 lc = r_frame[FR_LIGHT_COLOR];
-    float8 cr, cg, cb;
-    lighting_x8(&m, vload8(0, nwx), vload8(0, nwy), vload8(0, nwz), vload8(0, wx), vload8(0, wy),
-                vload8(0, wz), eye, r_frame[FR_LIGHT].xyz, lc.xyz, lc.w, &cr, &cg, &cb);
+    floatL cr, cg, cb;
+    lighting_L(&m, vloadL(0, nwx), vloadL(0, nwy), vloadL(0, nwz), vloadL(0, wx), vloadL(0, wy),
+               vloadL(0, wz), r_frame[FR_EYE].xyz, r_frame[FR_LIGHT].xyz, lc.xyz, lc.w, &cr, &cg, &cb);
     float r[LANES], g[LANES], b[LANES];
-    vstore8(cr, 0, r); vstore8(cg, 0, g); vstore8(cb, 0, b);
+    vstoreL(cr, 0, r); vstoreL(cg, 0, g); vstoreL(cb, 0, b);
+#ifdef STATIC_OUT
+    float ar[LANES], ag[LANES], ab[LANES], ks[LANES];
+    vstoreL(m.ar, 0, ar); vstoreL(m.ag, 0, ag); vstoreL(m.ab, 0, ab); vstoreL(m.ks, 0, ks);
+#endif
     float3 bg = r_frame[FR_BACKGROUND].xyz;
-    for (int k = 0; k < LANES; ++k) {
-        int i = base + k;
+    for (int l = 0; l < LANES; ++l) {
+        int i = base + l;
         if (i >= n) break;
         float depth = r_n_obj[i].w;
-        rw_color[i] = obj[k] < 0 ? (float4)(bg, 0.0f) : (float4)(r[k], g[k], b[k], depth);
+        rw_color[i] = obj[l] < 0 ? (float4)(bg, 0.0f) : (float4)(r[l], g[l], b[l], depth);
 #ifdef STATIC_OUT
-        rw_static[2 * i] = obj[k] < 0 ? (float4)(0.0f) : (float4)(ar[k], ag[k], ab[k], depth);
-        rw_static[2 * i + 1] = obj[k] < 0 ? (float4)(0.0f) : (float4)(bx[k], by[k], bz[k], ks[k]);
+        rw_static[2 * i] = obj[l] < 0 ? (float4)(0.0f) : (float4)(ar[l], ag[l], ab[l], depth);
+        rw_static[2 * i + 1] = obj[l] < 0 ? (float4)(0.0f) : (float4)(bx[l], by[l], bz[l], ks[l]);
 #endif
     }
 }

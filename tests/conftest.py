@@ -7,6 +7,7 @@ brick scene seen along a test camera (`brick_with_camera`); images are 48×36 to
 from __future__ import annotations
 
 import copy
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -50,6 +51,59 @@ def gpu():
     from workbench.gpu.context import default_context
 
     return default_context()
+
+
+# {{{ every device, every LANES (pyopencl's ctx_factory, for the kernel-against-reference tests)
+
+
+def device_lanes() -> list[tuple[str, int]]:
+    """(device spec, LANES) to run kernel tests with: every OpenCL device present with the LANES
+    its probe picks (gpu/context.py choose_lanes), and PoCL (the portable CPU device) with both 1
+    and 8. Empty where there is no device."""
+    from workbench.gpu import context
+
+    try:
+        infos = context.devices()
+    except context.GpuError:
+        return []
+    out = []
+    for info in infos:
+        pocl = "portable" in info.platform.lower() or "pocl" in info.platform.lower()
+        for lanes in (1, 8) if pocl else (context.choose_lanes(info),):
+            out.append((info.spec, lanes))
+    return out
+
+
+def _param_id(spec: str, lanes: int) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", spec).strip("_").lower() + f"-lanes{lanes}"
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    """A test that takes `cl_gpu` runs once per (device, LANES) of device_lanes()."""
+    if "cl_gpu" in metafunc.fixturenames:
+        params = device_lanes()
+        metafunc.parametrize("cl_gpu", params, ids=[_param_id(*p) for p in params], indirect=True,
+                             scope="session")
+
+
+_CONTEXTS: dict[tuple[str, int], Any] = {}
+
+
+@pytest.fixture(scope="session")
+def cl_gpu(request: pytest.FixtureRequest):
+    """A GpuContext on one device at one LANES (the default context where that is the one)."""
+    from workbench.gpu.context import GpuContext, default_context
+
+    spec, lanes = request.param
+    ctx = _CONTEXTS.get((spec, lanes))
+    if ctx is None:
+        d = default_context()
+        ctx = d if (d.info.spec, d.lanes) == (spec, lanes) else GpuContext(spec, lanes=lanes)
+        _CONTEXTS[(spec, lanes)] = ctx
+    return ctx
+
+
+# }}}
 
 
 # }}}

@@ -201,7 +201,7 @@ def test_plain_shade_rate(gpu, brick_pan):
     g = r.gpu
     for local in (8, 64):
         out = g.empty((surf.n, 4), np.float32)
-        items = -(-surf.n // 8)  # 8 samples per work-item
+        items = -(-surf.n // g.lanes)  # LANES samples per work-item
         padded = -(-items // local) * local
         r.shade_pass((padded,), local_size=(local,), r_p_obj=surf.p_obj, r_n_obj=surf.n_obj, r_frame=r.frame(0),
                      r_material=r.d_material, r_params=r.d_params, rw_color=out, rw_static=r.no_static, n=surf.n)

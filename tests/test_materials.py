@@ -22,6 +22,7 @@ eight-lane (_x8) API. Checked:
 from __future__ import annotations
 
 import pathlib
+import re
 
 import numpy as np
 import pyopencl as cl
@@ -185,10 +186,23 @@ class Harness:
                              lanes)
 
 
-@pytest.fixture(scope="module")
-def harness() -> Harness:
-    ctx = cl.create_some_context(interactive=False)
-    return Harness(ctx)
+def _devices() -> list:
+    from workbench.gpu.context import GpuError, devices
+
+    try:
+        return devices()
+    except GpuError:
+        return []
+
+
+def _device_id(info) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", info.spec).strip("_").lower()
+
+
+@pytest.fixture(scope="module", params=_devices(), ids=_device_id)
+def harness(request) -> Harness:
+    """The harness on every OpenCL device present (pyopencl's ctx_factory)."""
+    return Harness(cl.Context([request.param.device]))
 
 
 def reference(name, p, n, prm) -> dict[str, np.ndarray]:

@@ -39,8 +39,9 @@ def _jitter_of(r, t, rays):
 
 
 @pytest.mark.parametrize("size", [(37, 23), (64, 48)])  # 37×23: a partial last group of 8 rays
-def test_frame_rays_match_reference(gpu, brick_pan, size):
-    r = renderer(brick_pan, size, gpu)
+def test_frame_rays_match_reference(cl_gpu, brick_pan, size):
+    """On every device and LANES (conftest.cl_gpu)."""
+    r = renderer(brick_pan, size, cl_gpu)
     w, h = size
     key = rng.philox_key(11, "amortized")
     w2c, eye = brick_pan.view(5)
@@ -52,7 +53,9 @@ def test_frame_rays_match_reference(gpu, brick_pan, size):
         np.testing.assert_allclose(got, want, rtol=0, atol=2e-6)
 
 
-def test_listed_rays_match_reference(gpu, brick_pan):
+def test_listed_rays_match_reference(cl_gpu, brick_pan):
+    """On every device and LANES (conftest.cl_gpu)."""
+    gpu = cl_gpu
     w, h = 37, 23
     r = renderer(brick_pan, (w, h), gpu)
     key = rng.philox_key(3, "amortized-extra")

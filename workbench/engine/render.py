@@ -188,7 +188,7 @@ class Renderer:
         # The kernel writes the first n rays; mapping them (no copy on a CPU device) is what makes
         # its writes visible to the host by the OpenCL rules, and the map is released before the
         # next frame's kernel writes the buffer again.
-        ev = self.rays_pass.over(n, per_item=8, r_frame=self.frame(t),
+        ev = self.rays_pass.over(n, per_item=g.lanes, r_frame=self.frame(t),
                                  r_items=items if items is not None else self._no_items,
                                  quad=-1 if quad is None else quad, width=self.width, key0=key[0], key1=key[1],
                                  t=t & 0xFFFFFFFF, sigma=sigma, rw_rays=buf)
@@ -241,7 +241,7 @@ class Renderer:
         try:
             shade = self.shade_pass if static is None else Pass(g, "shade.cl", "shade",
                                                                  dict(self.defines, STATIC_OUT=1))
-            shade.over(surf.n, per_item=8, r_p_obj=surf.p_obj, r_n_obj=surf.n_obj, r_frame=self.frame(t),
+            shade.over(surf.n, per_item=g.lanes, r_p_obj=surf.p_obj, r_n_obj=surf.n_obj, r_frame=self.frame(t),
                        r_material=self.d_material, r_params=self.d_params, rw_color=out,
                        rw_static=self.no_static if static is None else static)
         except guard.NonFiniteOutput as exc:  # --debug: name the object and material that made it
