@@ -71,7 +71,8 @@ _TYPE = re.compile(r"^(?P<base>[a-z]+?)(?P<lanes>2|3|4|8|16)?$")
 def parse_signature(source: str, kernel_name: str) -> list[KernelArg]:
     """The arguments of `__kernel void kernel_name(...)` in OpenCL C source (comments removed)."""
     src = re.sub(r"//[^\n]*|/\*.*?\*/", " ", source, flags=re.DOTALL)
-    m = re.search(r"__kernel\s+void\s+" + re.escape(kernel_name) + r"\s*\(([^)]*)\)", src)
+    m = re.search(r"__kernel\s+(?:__attribute__\s*\(\(.*?\)\)\s*)*void\s+" + re.escape(kernel_name)
+                  + r"\s*\(([^)]*)\)", src, flags=re.DOTALL)  # attributes (reqd_work_group_size) may come first
     if m is None:
         raise NonFiniteOutput(f"kernel guard: no signature of '{kernel_name}' in its program source")
     out = []

@@ -326,29 +326,56 @@ def test_gather_intermediates(frames):
                                    err_msg=f"frame {f['t']}: f~")
 
 
+def adaptive_list(gpu, fail: np.ndarray, group: int, chunk: int) -> tuple[int, np.ndarray, np.ndarray]:
+    """(total, extra_base, items) from pass "adaptive"'s three kernels at scan sizes group × chunk
+    (items with one sentinel slot past 4n, which must stay 0)."""
+    from workbench.gpu.launch import Pass
+
+    n = len(fail)
+    d = {"ADAPTIVE_GROUP": group, "ADAPTIVE_CHUNK": chunk}
+    reduce, scan, compact = (Pass(gpu, "amortized/adaptive.cl", k, d, name="adaptive")
+                             for k in ("adaptive_reduce", "adaptive_scan", "adaptive_compact"))
+    groups = -(-n // (group * chunk))
+    d_fail, sums, total = gpu.to_device(fail), gpu.empty((groups,), np.int32), gpu.zeros((1,), np.int32)
+    base, items = gpu.empty((n,), np.int32), gpu.zeros((K * n + 1,), np.int32)
+    reduce((groups * group,), (group,), r_fail=d_fail, rw_group_sum=sums, n=n)
+    scan((group,), (group,), rw_group_sum=sums, rw_total=total, n_groups=groups)
+    compact((groups * group,), (group,), r_fail=d_fail, r_group_base=sums, rw_extra_base=base, rw_items=items, n=n)
+    gpu.take_timings()
+    return int(total.get()[0]), base.get(), items.get()
+
+
 @pytest.mark.parametrize("density", [0.0, 0.03, 0.5, 1.0])
-def test_adaptive_list_matches_reference(gpu, density):
-    """Pass "adaptive" lists a fail mask's extra samples as ref.adaptive_list does: the same base per
-    pixel (-1 without), the same pixel·4 + k in pixel order, then k ascending (what "update" reads)."""
+@pytest.mark.parametrize("sizes", [None, (256, 16), (4, 4)], ids=["probed", "gpu_sizes", "many_groups"])
+def test_adaptive_list_matches_reference(cl_gpu, density, sizes):
+    """Pass "adaptive" (a parallel scan) lists a fail mask's extra samples as ref.adaptive_list does:
+    the same base per pixel (-1 without), the same pixel·4 + k in pixel order, then k ascending
+    (what "update" reads), and their total; on every device, at the probe's scan sizes, a GPU's
+    (256 × 16) and 4 × 4 (54 groups: the scan of the group sums loops 14 times)."""
     w, h = 37, 23
     rs = np.random.default_rng(int(density * 100))
     fail = np.where(rs.random(w * h) < density, rs.integers(1, 16, w * h), 0).astype(np.uint8)
     if density == 1.0:
         fail[:] = 0xF
-    d_fail = gpu.to_device(fail)
-    counts = gpu.empty((h,), np.int32)
-    gpu.run_1d("adaptive", gpu.kernel("amortized/adaptive.cl", "adaptive_count"), h, d_fail, np.int32(w), counts)
-    c = counts.get()
-    starts = (np.cumsum(c) - c).astype(np.int32)
-    base, items = gpu.empty((w * h,), np.int32), gpu.zeros((K * w * h + 1,), np.int32)
-    gpu.run_1d("adaptive", gpu.kernel("amortized/adaptive.cl", "adaptive_compact"), h, d_fail, gpu.to_device(starts),
-               np.int32(w), base, items)
+    group, chunk = sizes or (cl_gpu.scan_group, cl_gpu.scan_chunk)
+    total, base, got = adaptive_list(cl_gpu, fail, group, chunk)
     want_base, want_items = ref.adaptive_list(fail)
-    assert c.sum() == len(want_items)
-    np.testing.assert_array_equal(base.get(), want_base)
-    got = items.get()
+    assert total == len(want_items)
+    np.testing.assert_array_equal(base, want_base)
     np.testing.assert_array_equal(got[: len(want_items)], want_items)
     assert not got[len(want_items):].any(), "nothing written past the list"
+
+
+def test_adaptive_scan_at_full_size(gpu):
+    """At 1024×768 (the paper's size: 192 groups at the probe's sizes) against the reference."""
+    rs = np.random.default_rng(7)
+    n = 1024 * 768
+    fail = np.where(rs.random(n) < 0.05, rs.integers(1, 16, n), 0).astype(np.uint8)
+    total, base, got = adaptive_list(gpu, fail, gpu.scan_group, gpu.scan_chunk)
+    want_base, want_items = ref.adaptive_list(fail)
+    assert total == len(want_items)
+    np.testing.assert_array_equal(base, want_base)
+    np.testing.assert_array_equal(got[:total], want_items)
 
 
 def test_derived_points_equal_cast_ones_on_planes(gpu):

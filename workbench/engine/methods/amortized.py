@@ -62,11 +62,13 @@ the 4 residuals in one signed 8-bit RGBA buffer = 4 B/px. Relit: 8 half-float RG
 from __future__ import annotations
 
 import numpy as np
+import pyopencl as cl
 
 from workbench.engine import rng
 from workbench.engine.alpha_table import PHI, SIGMA_JITTER, update_index
 from workbench.engine.alpha_table import load as load_alpha_table
 from workbench.engine.methods.base import Method, Param
+from workbench.gpu.launch import Pass
 
 K = 4
 
@@ -153,9 +155,15 @@ class AmortizedSupersampling(Method):
         self.alpha = g.empty((n,), np.float32)
         self.evals = g.empty((n,), np.uint8)
         self.e_min = g.empty((n,) if self.dynamic else (1,), np.int8)  # residual scratch (eq. 24)
-        self.row_count = g.empty((self.r.height,), np.int32)  # adaptive scratch: extra samples per row,
-        self.extra_base = g.empty((n,), np.int32)  # each pixel's first, -1 if none,
-        self.items = g.empty((K * n,), np.int32)  # and each one's pixel·4 + k
+        # Adaptive scratch (pass "adaptive"): extra samples per scan group, then each group's first;
+        # their total; each pixel's first, -1 if none; and each one's pixel·4 + k.
+        self.scan_groups = -(-n // (g.scan_group * g.scan_chunk))
+        self.group_sum = g.empty((self.scan_groups,), np.int32)
+        self.extra_total = g.empty((1,), np.int32)
+        self._total_host = np.zeros(1, np.int32)
+        self.extra_base = g.empty((n,), np.int32)
+        self.items = g.empty((K * n,), np.int32)
+        self.none = g.zeros((1, 4), np.float32)  # no extra samples (a dummy argument)
         self.no_extra = g.empty((n,), np.int32)
         self.no_extra.fill(-1)  # adaptive = off
         self.tau: list[int | None] = [None] * K  # frame each buffer was last written
@@ -277,21 +285,32 @@ class AmortizedSupersampling(Method):
                 out[4 + 12 * o : 16 + 12 * o, k] = c.reshape(-1)
         return out.astype(np.float32)
 
+    def _adaptive_passes(self) -> tuple[Pass, Pass, Pass]:
+        """Pass "adaptive"'s three kernels (reduce, scan, compact), built for the device's scan sizes."""
+        if getattr(self, "_adaptive", None) is None:
+            g = self.r.gpu
+            d = {"ADAPTIVE_GROUP": g.scan_group, "ADAPTIVE_CHUNK": g.scan_chunk}
+            self._adaptive = tuple(Pass(g, "amortized/adaptive.cl", k, d, name="adaptive")
+                                   for k in ("adaptive_reduce", "adaptive_scan", "adaptive_compact"))
+        return self._adaptive
+
     def _adaptive_samples(self, t: int):
         """§5.3's extra samples: pass "adaptive" lists them (one ray per failed buffer of each
-        pixel), the host reads only the row counts, and pass "rays" casts them."""
+        pixel) by a parallel scan on the device, the host reads only their total (to size the
+        cast), and pass "rays" casts them."""
         r, g = self.r, self.r.gpu
-        w, h = r.width, r.height
-        none = g.zeros((1, 4), np.float32)
+        n = r.width * r.height
+        none = self.none
         if self.params["adaptive"] != "on":
             return none, self.no_extra, none
-        g.run_1d("adaptive", g.kernel("amortized/adaptive.cl", "adaptive_count"), h, self.fail, np.int32(w),
-                 self.row_count)
-        counts = self.row_count.get()
-        starts = np.cumsum(counts) - counts
-        total = int(counts.sum())
-        g.run_1d("adaptive", g.kernel("amortized/adaptive.cl", "adaptive_compact"), h, self.fail,
-                 g.upload(starts.astype(np.int32)), np.int32(w), self.extra_base, self.items)
+        reduce, scan, compact = self._adaptive_passes()
+        groups, size = self.scan_groups, g.scan_group
+        reduce((groups * size,), (size,), r_fail=self.fail, rw_group_sum=self.group_sum, n=n)
+        scan((size,), (size,), rw_group_sum=self.group_sum, rw_total=self.extra_total, n_groups=groups)
+        compact((groups * size,), (size,), r_fail=self.fail, r_group_base=self.group_sum,
+                rw_extra_base=self.extra_base, rw_items=self.items, n=n)
+        cl.enqueue_copy(g.queue, self._total_host, self.extra_total.data)  # blocking: 4 bytes
+        total = int(self._total_host[0])
         if total == 0:
             return none, self.extra_base, none
         static = g.empty((2 * total, 4), np.float32) if self.relight else None
