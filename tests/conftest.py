@@ -86,6 +86,14 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
                              scope="session")
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Tests run per device (cl_gpu, or test_materials' harness) are marked `per_device`:
+    scripts/device-check.sh runs them with `-m per_device`."""
+    for item in items:
+        if "cl_gpu" in getattr(item, "fixturenames", ()) or "harness" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.per_device)
+
+
 _CONTEXTS: dict[tuple[str, int], Any] = {}
 
 

@@ -24,8 +24,10 @@ def frame_inputs(r, seed, t):
 
 
 @pytest.mark.parametrize("alpha,depth_tol", [(0.3, 0.01), (0.1, 0.002)])
-def test_update_matches_reference(gpu, sliding_box_scene, alpha, depth_tol):
-    """Frame by frame, history, colour and fail mask equal the reference computed from the same inputs."""
+def test_update_matches_reference(cl_gpu, sliding_box_scene, alpha, depth_tol):
+    """Frame by frame, history, colour and fail mask equal the reference computed from the same inputs (on
+    every device and LANES: conftest.cl_gpu)."""
+    gpu = cl_gpu
     r = renderer(sliding_box_scene, (W, H), gpu)
     seed = 7
     m = JitteredReprojection(r, seed=seed, alpha=alpha, depth_tol=depth_tol)

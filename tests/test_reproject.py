@@ -54,8 +54,10 @@ def random_hits(r, t, n=1500, seed=0, width=W, height=H):
 
 
 @pytest.mark.parametrize("t_prev", [4, 2, 0])
-def test_kernel_matches_reference(gpu, moving_scene, t_prev):
-    """reproject_points matches the float64 reference (screen 1e-3 px, depth 1e-5 rel., J 1e-3, frustum flag)."""
+def test_kernel_matches_reference(cl_gpu, moving_scene, t_prev):
+    """reproject_points matches the float64 reference (screen 1e-3 px, depth 1e-5 rel., J 1e-3, frustum flag),
+    on every device and LANES (conftest.cl_gpu)."""
+    gpu = cl_gpu
     t = 5
     r = renderer(moving_scene, (W, H), gpu)
     px, p, n = random_hits(r, t)

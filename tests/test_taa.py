@@ -83,8 +83,10 @@ def test_halton_offsets():
 
 
 @pytest.mark.parametrize("alpha,gamma,depth_tol", [(0.1, 1.0, 0.01), (0.3, 0.5, 0.002)])
-def test_update_matches_reference(gpu, sliding_box_scene, alpha, gamma, depth_tol):
-    """Frame by frame, history, colour and fail mask equal the reference computed from the same inputs."""
+def test_update_matches_reference(cl_gpu, sliding_box_scene, alpha, gamma, depth_tol):
+    """Frame by frame, history, colour and fail mask equal the reference computed from the same inputs (on
+    every device and LANES: conftest.cl_gpu)."""
+    gpu = cl_gpu
     r = renderer(sliding_box_scene, (W, H), gpu)
     m = TemporalAA(r, seed=7, alpha=alpha, gamma=gamma, depth_tol=depth_tol)
     clipped = []
