@@ -100,7 +100,9 @@ def test_farmed_out_settings_match_interleaved(cluster, cache):
     for a, b in zip(remote.rows, local.rows):
         assert (a.psnr, a.ssim, a.flicker, a.evals_mean) == (b.psnr, b.ssim, b.flicker, b.evals_mean), a.method
     assert remote.state_bytes == local.state_bytes
-    assert (remote.device_type, remote.build_options) == (local.device_type, local.build_options)
+    assert (remote.device_type, remote.build_options, remote.lanes) == (local.device_type, local.build_options,
+                                                                         local.lanes)
+    assert remote.lanes in (1, 8)
     assert remote.build_options is not None and remote.device_type in {"CPU", "GPU", "accelerator", "custom"}
     m = remote.summary()["methods"]
     assert m.keys() == local.summary()["methods"].keys()
