@@ -38,7 +38,7 @@ def test_probe_picks_lanes_by_device_type(gpu, monkeypatch):
     monkeypatch.delenv(context.LANES_ENV, raising=False)
     for info in context.devices():
         assert context.choose_lanes(info) == (8 if "CPU" in info.type.split("/") else 1)
-    assert context.choose_lanes(gpu.info) == gpu.lanes or context.LANES_ENV in __import__("os").environ
+    assert context.GpuContext(gpu.info.spec).lanes == context.choose_lanes(gpu.info)
     assert gpu.local_1d & (gpu.local_1d - 1) == 0, "local sizes are powers of two (the scan needs it)"
 
 
