@@ -125,6 +125,7 @@ def test_replay_writes_the_same_reports(recorded, tmp_path):
     rep_s = json.loads((tmp_path / "r" / "summary.json").read_text())
     for k in ("size", "frames", "device", "scene", "quality_frames", "quality_every"):
         assert rep_s[k] == run_s[k], k
+    assert run_s["lanes"] in (1, 8) and rep_s["lanes"] is None, "a replay does not know the LANES it ran with"
     for m, v in run_s["methods"].items():
         for k in ("psnr_mean", "psnr_min", "ssim_mean", "ms_per_frame", "ms_per_pass", "evals_per_pixel_mean",
                   "rays_per_pixel_mean", "state_bytes"):
