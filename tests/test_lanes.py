@@ -147,6 +147,25 @@ def test_whole_frames_are_the_same_bits_at_lanes_1_and_8(session):
             assert np.array_equal(m1[name], m8[name], equal_nan=True), f"{session}: {key} frame {t}: map {name}"
 
 
+def test_gpu_configuration_on_pocl_is_the_same_bits():
+    """What the probe picks for a GPU (LANES 1, 1-D local size 256, scan 256 × 16), forced on PoCL:
+    every method's frames equal the default's bit for bit (teapot: silhouettes, adaptive samples)."""
+    from workbench.engine.methods import make_method
+    from workbench.engine.session import load
+
+    info = context.default_device(context.devices())
+    gpu_like = context.GpuContext(info.spec, lanes=1)
+    gpu_like.local_1d, gpu_like.scan_group, gpu_like.scan_chunk = 256, 256, 16
+    s = load(SESSIONS / "teapot.toml")
+    out = {}
+    for name, g in (("gpu", gpu_like), ("default", pocl_at(8))):
+        r = renderer(s.scene, (40, 30), g)
+        methods = [make_method(k, r, s.params.get(k), seed=s.seed) for k in ("noaa", "amortized")]
+        out[name] = [m.render(t).color for m in methods for t in range(s.start, s.start + 4)]
+    for a, b in zip(out["gpu"], out["default"]):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_user_shader_scene_is_the_same_bits_at_lanes_1_and_8():
     """A user shader beside built-in materials (examples/scenes/stripes.cl): colour and static layer
     alike at LANES 1 (one-sample dispatch) and 8 (8-lane groups mixing user and built-in lanes)."""
