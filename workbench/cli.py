@@ -66,7 +66,7 @@ def cmd_devices(args: argparse.Namespace) -> int:
     """The OpenCL platforms and devices there are, each with the name --device takes."""
     import os
 
-    from workbench.engine.devices import ENV, GpuError, default_device, devices, pick
+    from workbench.engine.devices import ENV, GpuError, choose_lanes, default_device, devices, pick
 
     try:
         infos = devices()
@@ -86,7 +86,7 @@ def cmd_devices(args: argparse.Namespace) -> int:
         for i in (i for i in infos if i.platform == platform):
             mark = f"  <- {note}" if i.spec == chosen else ""
             print(f"  --device '{i.spec}'  {i.type}, {i.compute_units} compute units, "
-                  f"{i.global_mem_bytes / 2**30:.1f} GiB, {i.version}{mark}")
+                  f"{i.global_mem_bytes / 2**30:.1f} GiB, {i.version}, LANES {choose_lanes(i)}{mark}")
     return 0
 
 

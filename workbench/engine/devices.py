@@ -12,6 +12,7 @@ from workbench.gpu.context import (
     LOCAL_1D,
     SHADER_DIR,
     GpuError,
+    choose_lanes,
     default_context,
     default_device,
     devices,
@@ -20,8 +21,8 @@ from workbench.gpu.context import (
 from workbench.gpu.context import _pick as pick
 from workbench.gpu.guard import NonFiniteOutput
 
-__all__ = ["ENV", "LOCAL_1D", "SHADER_DIR", "GpuError", "NonFiniteOutput", "default_device", "describe", "devices",
-           "enable_guard", "failure_line", "pick", "use_device"]
+__all__ = ["ENV", "LOCAL_1D", "SHADER_DIR", "GpuError", "NonFiniteOutput", "choose_lanes", "default_device", "describe",
+           "devices", "enable_guard", "failure_line", "pick", "use_device"]
 
 
 def describe() -> str:
