@@ -17,6 +17,8 @@
 //   void   material_static(int kind, float3 p, float3 n, __global const float* prm, Material* m);
 //   float3 lighting(Material m, float3 n_world, float3 pos_world, float3 eye_world,
 //                   float3 light_pos_world, float3 light_color, float ambient);
+//   float3 material_lighting(int kind, Material m, ... as lighting ..., __global const float* prm);
+//                   (a user shader's own lighting where it has one, else lighting)
 //
 // Eight samples at once (explicit SIMD, 4-6x faster per sample on PoCL; the same bits lane
 // by lane as the one-sample form):
@@ -28,6 +30,8 @@
 //                    float8 px, float8 py, float8 pz, float3 eye_world,
 //                    float3 light_pos_world, float3 light_color, float ambient,
 //                    float8* r, float8* g, float8* b);
+//   void mt_user_lighting_x8(int8 kind, m, ... as lighting_x8 ..., prm, int8 off, uint lanes, r, g, b);
+//                   (MT_USER_LIGHTING only: after lighting_x8, the user lightings' lanes)
 //   Lane k reads its 8 parameters at prm + off[k] (off = (int8)(8 * object) when all lanes
 //   are one object).  ar, ag, ab: albedo; nx, ny, nz: bumped object-space normal;
 //   (nwx, nwy, nwz): that normal in world space; (px, py, pz): world position.
@@ -232,7 +236,9 @@ NZ_INLINE void material_voronoi(float3 p, float3 n, __global const float* prm, M
 // User shaders (workbench/core/user_shaders.py): with USER_MATERIALS_H defined (a generated header,
 // <path>), the scene's user files as user_material_<k>, kind MATERIAL_USER_BASE + k, and
 //   int mt_user_static(int kind, float3 p, float3 n, __global const float* prm, Material* m)
-// (1 when kind is a user shader's).  Without it nothing here changes.
+// (1 when kind is a user shader's), and with MT_USER_LIGHTING (a file defines user_lighting)
+//   int mt_user_lighting(int kind, Material m, ..., __global const float* prm, float3* c).
+// Without it nothing here changes.
 #ifdef USER_MATERIALS_H
 #include USER_MATERIALS_H
 #endif
@@ -266,6 +272,20 @@ NZ_INLINE float3 lighting(Material m, float3 n_world, float3 pos_world, float3 e
     lighting_lanes(&o, n_world.x, n_world.y, n_world.z, pos_world.x, pos_world.y, pos_world.z,
                    eye_world, light_pos_world, light_color, ambient, &r, &g, &b);
     return (float3)(r, g, b);
+}
+
+// The dynamic layer of material `kind`: its user lighting where it has one (prm: its object's
+// parameters), else lighting().
+NZ_INLINE float3 material_lighting(int kind, Material m, float3 n_world, float3 pos_world, float3 eye_world,
+                                  float3 light_pos_world, float3 light_color, float ambient,
+                                  __global const float* prm)
+{
+#ifdef MT_USER_LIGHTING
+    float3 c;
+    if (mt_user_lighting(kind, m, n_world, pos_world, eye_world, light_pos_world, light_color, ambient, prm, &c))
+        return c;
+#endif
+    return lighting(m, n_world, pos_world, eye_world, light_pos_world, light_color, ambient);
 }
 
 // }}}
@@ -354,6 +374,41 @@ NZ_INLINE void lighting_x8(const Material_x8* m, float8 nwx, float8 nwy, float8 
     lighting_lanes_x8(m, nwx, nwy, nwz, px, py, pz, eye_world, light_pos_world, light_color,
                       ambient, r, g, b);
 }
+
+#ifdef MT_USER_LIGHTING
+// After lighting_x8: the lanes in `lanes` (bit k) whose kind has a user lighting get its colour,
+// one lane at a time (prm + off[k]: lane k's parameters); the others keep r, g, b.
+NZ_INLINE void mt_user_lighting_x8(int8 kind, const Material_x8* m, float8 nwx, float8 nwy, float8 nwz,
+                                   float8 px, float8 py, float8 pz, float3 eye_world,
+                                   float3 light_pos_world, float3 light_color, float ambient,
+                                   __global const float* prm, int8 off, uint lanes,
+                                   float8* r, float8* g, float8* b)
+{
+    if (!mt_any_x8(kind >= MATERIAL_USER_BASE)) return;
+    int ki[8], oi[8];
+    float ar[8], ag[8], ab[8], bx[8], by[8], bz[8], ks[8], sh[8];
+    float wx[8], wy[8], wz[8], qx[8], qy[8], qz[8], cr[8], cg[8], cb[8];
+    vstore8(kind, 0, ki); vstore8(off, 0, oi);
+    vstore8(m->ar, 0, ar); vstore8(m->ag, 0, ag); vstore8(m->ab, 0, ab);
+    vstore8(m->nx, 0, bx); vstore8(m->ny, 0, by); vstore8(m->nz, 0, bz);
+    vstore8(m->ks, 0, ks); vstore8(m->shininess, 0, sh);
+    vstore8(nwx, 0, wx); vstore8(nwy, 0, wy); vstore8(nwz, 0, wz);
+    vstore8(px, 0, qx); vstore8(py, 0, qy); vstore8(pz, 0, qz);
+    vstore8(*r, 0, cr); vstore8(*g, 0, cg); vstore8(*b, 0, cb);
+    for (int k = 0; k < 8; ++k) {
+        if (!((lanes >> k) & 1u) || ki[k] < MATERIAL_USER_BASE) continue;
+        Material u;
+        u.albedo = (float3)(ar[k], ag[k], ab[k]); u.normal = (float3)(bx[k], by[k], bz[k]);
+        u.ks = ks[k]; u.shininess = sh[k];
+        float3 c;
+        if (!mt_user_lighting(ki[k], u, (float3)(wx[k], wy[k], wz[k]), (float3)(qx[k], qy[k], qz[k]), eye_world,
+                              light_pos_world, light_color, ambient, prm + oi[k], &c))
+            continue;
+        cr[k] = c.x; cg[k] = c.y; cb[k] = c.z;
+    }
+    *r = vload8(0, cr); *g = vload8(0, cg); *b = vload8(0, cb);
+}
+#endif
 
 // }}}
 

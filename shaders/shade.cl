@@ -3,7 +3,8 @@
 // reads  r_p_obj, r_n_obj (from pass "surface"), r_frame (frame record of the sample's frame),
 //        r_material (int per object: MaterialInfo.id), r_params (8 floats per object)
 // writes rw_color (float4: rgb, w = depth_view; background colour and depth 0 on a miss)
-// Static layer: material_static_x8() (albedo, bump); dynamic layer: lighting_x8() at frame t.
+// Static layer: material_static_x8() (albedo, bump); dynamic layer: lighting_x8() at frame t, or
+// a user shader's own lighting (MT_USER_LIGHTING, mt_user_lighting_x8).
 // STATIC_OUT (amortized supersampling's shading = relight / static, §6 intro): also writes
 // rw_static (an unused dummy otherwise), two float4 per sample: [2i] albedo rgb, depth_view; [2i + 1] the bumped
 // object-space normal (unit, not flipped to the camera's side), ks. Zero on a miss.
@@ -63,6 +64,13 @@ __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_o
     float8 cr, cg, cb;
     lighting_x8(&m, vload8(0, nwx), vload8(0, nwy), vload8(0, nwz), vload8(0, wx), vload8(0, wy),
                 vload8(0, wz), eye, r_frame[FR_LIGHT].xyz, lc.xyz, lc.w, &cr, &cg, &cb);
+#ifdef MT_USER_LIGHTING
+    uint lit = 0u;  // the stored lanes: user lightings only there
+    for (int k = 0; k < LANES; ++k) lit |= (base + k < n && obj[k] >= 0) ? 1u << k : 0u;
+    mt_user_lighting_x8(vload8(0, kind), &m, vload8(0, nwx), vload8(0, nwy), vload8(0, nwz), vload8(0, wx),
+                        vload8(0, wy), vload8(0, wz), eye, r_frame[FR_LIGHT].xyz, lc.xyz, lc.w, r_params,
+                        vload8(0, off), lit, &cr, &cg, &cb);
+#endif
     float r[LANES], g[LANES], b[LANES];
     vstore8(cr, 0, r); vstore8(cg, 0, g); vstore8(cb, 0, b);
     float3 bg = r_frame[FR_BACKGROUND].xyz;

@@ -204,8 +204,12 @@ typedef struct {
 #ifdef NATIVE
     float8 sample_n[4];  // the frame's sample: bumped object-space normal, ks (native resolution)
 #endif
+#ifdef MT_USER_LIGHTING
+    int8 kind, off;                // the pixel's material and its parameters' offset in prm
+    __global const float* prm;
+#endif
 } LightCtx;
-FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb);
+FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb, uint ok);
 #else
 typedef int LightCtx;
 #endif
@@ -385,9 +389,9 @@ FM_INLINE uint finish_reconstruct8(int8 on, uint live, float8 md, float8* v, flo
         float8 rgb[3];
 #ifdef NATIVE
         float8 vn[8] = {v[0], v[1], v[2], v[3], lc->sample_n[0], lc->sample_n[1], lc->sample_n[2], lc->sample_n[3]};
-        relight8(lc, vn, rgb);
+        relight8(lc, vn, rgb, ok);
 #else
-        relight8(lc, v, rgb);
+        relight8(lc, v, rgb, ok);
 #endif
         c0 = rgb[0]; c1 = rgb[1]; c2 = rgb[2];
     } else {
@@ -446,7 +450,7 @@ FM_INLINE void affine8(__global const float4* m, float8 x, float8 y, float8 z, f
 // at frame t. The mean of spread normals is shorter than 1; Toksvig (1994) widens the lobe to
 // s' = s f, f = |n| / (|n| + s (1 - |n|)), and scales its peak by (1 + s') / (1 + s), the ratio of
 // the lobes' normalizations, so that averaged bumps do not sharpen the highlight.
-FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb) {
+FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb, uint ok) {
     float8 nx = v[4], ny = v[5], nz = v[6];
     float8 wx = c->inv[0] * nx + c->inv[3] * ny + c->inv[6] * nz;
     float8 wy = c->inv[1] * nx + c->inv[4] * ny + c->inv[7] * nz;
@@ -462,6 +466,13 @@ FM_INLINE void relight8(const LightCtx* c, const float8* v, float8* rgb) {
     m.shininess = s0 * f;
     m.ks = v[7] * (1.0f + m.shininess) / (1.0f + s0);
     lit8(&m, wx, wy, wz, c->l, c->h, c->light_color, c->ambient, rgb);
+#ifdef MT_USER_LIGHTING
+    // A user lighting's lanes (ok: the lanes that passed): the same m, its normal made unit.
+    float8 rn = nz_rsqrt_x8(max8(nx * nx + ny * ny + nz * nz, (float8)(1e-30f)));
+    m.nx = nx * rn; m.ny = ny * rn; m.nz = nz * rn;
+    mt_user_lighting_x8(c->kind, &m, wx, wy, wz, c->px, c->py, c->pz, c->eye, c->light, c->light_color, c->ambient,
+                        c->prm, c->off, ok, &rgb[0], &rgb[1], &rgb[2]);
+#endif
 }
 #endif
 
@@ -592,7 +603,8 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
                      __global uchar* rw_fail, __global float4* rw_aux,
                      __global char4* rw_residual_ring, int ring_slot,
                      __global const float* r_shininess, __global float4* rw_b_tilde2,
-                     __global const float4* r_sample_static) {  // RELIGHT only (NATIVE: the sample's static layer)
+                     __global const float4* r_sample_static,  // RELIGHT only (NATIVE: the sample's static layer)
+                     __global const int* r_material, __global const float* r_params) {  // MT_USER_LIGHTING only
     int xb = get_global_id(0) * NL, y = get_global_id(1);
     if (xb >= width) return;
     int nvalid = fm_imin(NL, width - xb);
@@ -827,6 +839,9 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     const LightCtx* step3 = &lctx;
     {
         F8 wx, wy, wz, fl, sh, iv[9];
+#ifdef MT_USER_LIGHTING
+        I8 uk, uo;
+#endif
         float3 eye = fr_now[FR_EYE].xyz;
         if (uniform) {  // one object: its matrices are scalars
             __global const float4* m = fr_now + FR_OBJ + FR_OBJ_STRIDE * o0;
@@ -840,6 +855,9 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
             fl.v = g_dot8(ngx, ngy, ngz, eye.x - wx.v, eye.y - wy.v, eye.z - wz.v) < 0.0f ? (float8)(-1.0f)
                                                                                           : (float8)(1.0f);
             sh.v = r_shininess[o0];
+#ifdef MT_USER_LIGHTING
+            uk.v = (int8)(r_material[o0]); uo.v = (int8)(8 * o0);
+#endif
         } else
 #pragma unroll
         for (int j = 0; j < NL; ++j) {
@@ -853,11 +871,17 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
             float3 ng = inv[0].xyz * nx.s[j] + inv[1].xyz * ny.s[j] + inv[2].xyz * nz.s[j];
             fl.s[j] = g_dot3(ng, eye - pw) < 0.0f ? -1.0f : 1.0f;
             sh.s[j] = r_shininess[os];
+#ifdef MT_USER_LIGHTING
+            uk.s[j] = r_material[os]; uo.s[j] = 8 * os;
+#endif
         }
         lctx.px = wx.v; lctx.py = wy.v; lctx.pz = wz.v;
 #pragma unroll
         for (int e = 0; e < 9; ++e) lctx.inv[e] = iv[e].v;
         lctx.flip = fl.v; lctx.shininess = sh.v;
+#ifdef MT_USER_LIGHTING
+        lctx.kind = uk.v; lctx.off = uo.v; lctx.prm = r_params;
+#endif
         lctx.eye = eye; lctx.light = fr_now[FR_LIGHT].xyz;
         float4 lcw = fr_now[FR_LIGHT_COLOR];
         lctx.light_color = lcw.xyz; lctx.ambient = lcw.w;

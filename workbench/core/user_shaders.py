@@ -16,9 +16,21 @@ nz_smoothstep, ...) and the `Material` record of shaders/materials.cl at hand:
 p is the object-space point, n the object-space unit geometric normal, prm the object's
 parameters in the order declared (also as PRM_<name>). The function sets the albedo (linear RGB in
 [0, 1]), the bumped object-space unit normal and the specular weight; before the call they hold
-(0.5, 0.5, 0.5), n and 0. The shared Blinn-Phong lighting of materials.cl is the dynamic layer,
-with the file's `@shininess` (default 32) as exponent: m->shininess is set to it after the call,
-so the relit amortized modes, which read it per object, light it the same.
+(0.5, 0.5, 0.5), n and 0. m->shininess is set to the file's `@shininess` (default 32) after the
+call, so the relit amortized modes, which read it per object, light it the same.
+
+The dynamic layer is the shared Blinn-Phong lighting of materials.cl, unless the file also defines
+
+    float3 user_lighting(Material m, float3 n_world, float3 pos_world, float3 eye_world,
+                         float3 light_pos_world, float3 light_color, float ambient,
+                         __global const float* prm)
+
+(what materials.cl `lighting` takes, and the parameters): the static layer at the point, the
+bumped normal in world space (unit, on the camera's side), the world point, the eye, the frame's
+light and its colour, the ambient weight; it returns linear RGB. Pass "shade" calls it for the
+object's samples (every method, the ground truth) and amortized's relit and native forms for each
+buffer's reconstruction (gather.cl: there m is the reconstruction, its normal renormalized, ks and
+shininess widened as for the shared lighting). A user lighting counts as view-dependent.
 
 `// @param NAME DEFAULT [LO, HI]` declares a parameter (at most 8, each range within ±1e6); scene
 files are checked against them (an unknown name, a value out of range or not finite is a one-line
@@ -32,7 +44,9 @@ file and line; the header sits in the cache folder under a name that is the hash
 and every kernel that includes materials.cl includes it through the define USER_MATERIALS_H
 (`Renderer.defines`, which the methods copy). Material ids: USER_BASE + k, k-th distinct file of
 the scene. A scene without user shaders builds exactly the programs it built before. The files
-of one scene share one program: two of them must not define helper functions of the same name.
+of one scene share one program: each file's top-level functions (found by `parse_source`) are
+renamed `<name>__user<k>` by #define before its source and #undef after, and its own #defines are
+undone after it, so two files may define helpers of the same name. Types they declare are shared.
 """
 
 from __future__ import annotations
@@ -88,6 +102,9 @@ class UserShader:
     source: str
     params: tuple[UserParam, ...]
     shininess: float
+    helpers: tuple[str, ...] = ()  # its top-level functions other than user_material / user_lighting
+    macros: tuple[str, ...] = ()  # the names it #defines
+    lighting: bool = False  # defines user_lighting (its own dynamic layer)
 
     @property
     def digest(self) -> str:
@@ -98,7 +115,7 @@ class UserShader:
         return MaterialInfo(USER_BASE + index, tuple((p.name, p.default) for p in self.params),
                             "ks" if "ks" in names else None, self.shininess,
                             ranges=tuple((p.lo, p.hi) for p in self.params), source=self.display,
-                            view_dependent=None if "ks" in names else True)
+                            view_dependent=None if "ks" in names and not self.lighting else True)
 
 
 def _number(text: str, where: str, what: str) -> float:
@@ -149,6 +166,98 @@ def parse_declarations(source: str, display: str) -> tuple[tuple[UserParam, ...]
     return tuple(params), shininess
 
 
+LIGHTING_TYPES = ("Material", "float3", "float3", "float3", "float3", "float3", "float", "__global const float*")
+LIGHTING_SIGNATURE = ("float3 user_lighting(Material m, float3 n_world, float3 pos_world, float3 eye_world, "
+                      "float3 light_pos_world, float3 light_color, float ambient, __global const float* prm)")
+ENTRY_POINTS = ("user_material", "user_lighting")
+_FIELDS = {"albedo", "normal", "ks", "shininess", "prm", "m", "p", "n"}  # never renamed
+_FUNC = re.compile(r"\b([A-Za-z_]\w*)\s*\(([^(){};]*)\)\s*\{")
+
+
+def _blank(source: str) -> str:
+    """The source with comments, string and character literals blanked (newlines kept)."""
+    out, i, n = [], 0, len(source)
+    while i < n:
+        c = source[i]
+        if source.startswith("//", i):
+            j = source.find("\n", i)
+            j = n if j < 0 else j
+        elif source.startswith("/*", i):
+            j = source.find("*/", i + 2)
+            j = n if j < 0 else j + 2
+        elif c in "\"'":
+            j = i + 1
+            while j < n and source[j] != c and source[j] != "\n":
+                j += 2 if source[j] == "\\" else 1
+            j = min(j + 1, n)
+        else:
+            out.append(c)
+            i += 1
+            continue
+        out.append(re.sub(r"[^\n]", " ", source[i:j]))
+        i = j
+    return "".join(out)
+
+
+def _top_level(text: str) -> str:
+    """Only what lies outside braces (an opening brace at the top kept), preprocessor lines blanked;
+    offsets as in `text`."""
+    out, depth = [], 0
+    for line in text.split("\n"):
+        if depth == 0 and line.lstrip().startswith("#"):
+            out.append(" " * len(line))
+            continue
+        keep = []
+        for c in line:
+            if c == "{":
+                keep.append("{" if depth == 0 else " ")
+                depth += 1
+            elif c == "}":
+                depth = max(depth - 1, 0)
+                keep.append(" ")
+            else:
+                keep.append(c if depth == 0 else " ")
+        out.append("".join(keep))
+    return "\n".join(out)
+
+
+def _type(text: str) -> tuple[str, ...]:
+    """A parameter's type as compared: `global` as `__global`; const dropped on values; pointers' words sorted."""
+    toks = ["__global" if t == "global" else t for t in re.findall(r"[A-Za-z_]\w*|\*", text)]
+    return tuple(sorted(toks)) if "*" in toks else tuple(t for t in toks if t != "const")
+
+
+def parse_source(source: str, display: str) -> tuple[tuple[str, ...], tuple[str, ...], bool]:
+    """The file's top-level helper functions, its #define names, and whether it defines
+    user_lighting (its signature checked: a one-line error naming file:line)."""
+    src = source.replace("\r\n", "\n")
+    text = _blank(src)
+    macros = tuple(dict.fromkeys(re.findall(r"(?m)^[ \t]*#[ \t]*define[ \t]+([A-Za-z_]\w*)", text)))
+    top = _top_level(text)
+    helpers: list[str] = []
+    lighting = False
+    for m in _FUNC.finditer(top):
+        name = m.group(1)
+        if name in ("if", "for", "while", "switch", "return", "sizeof"):
+            continue
+        if name == "user_lighting":
+            start = max(top.rfind(";", 0, m.start()), top.rfind("{", 0, m.start()))
+            ret = _type(top[start + 1:m.start()])
+            params = [re.sub(r"[A-Za-z_]\w*\s*$", "", p.strip()) for p in m.group(2).split(",") if p.strip()]
+            if not ret or ret[-1] != "float3" or [_type(p) for p in params] != [_type(t) for t in LIGHTING_TYPES]:
+                sig = " ".join(top[start + 1:m.end() - 1].split())
+                raise WorkbenchError(f"'user_lighting' must be '{LIGHTING_SIGNATURE}' (got '{sig}')",
+                                     file=f"{display}:{top.count(chr(10), 0, m.start()) + 1}")
+            lighting = True
+        elif name not in ENTRY_POINTS and name not in _FIELDS and name not in helpers:
+            helpers.append(name)
+    use = re.search(r"\buser_lighting\b", top)
+    if not lighting and use is not None:
+        raise WorkbenchError(f"declares 'user_lighting' but does not define it as '{LIGHTING_SIGNATURE}'",
+                             file=f"{display}:{top.count(chr(10), 0, use.start()) + 1}")
+    return tuple(helpers), macros, lighting
+
+
 def load(spec: str, base: Path | None, file: object, field: str) -> UserShader:
     """The user shader a scene object names (`file`/`field`: the scene file and the object's field)."""
     rel = Path(spec)
@@ -168,7 +277,8 @@ def load(spec: str, base: Path | None, file: object, field: str) -> UserShader:
     except UnicodeDecodeError:
         raise WorkbenchError("is not UTF-8 text", file=display) from None
     params, shininess = parse_declarations(source, display)
-    return UserShader(spec, path.resolve(), display, source, params, shininess)
+    helpers, macros, lighting = parse_source(source, display)
+    return UserShader(spec, path.resolve(), display, source, params, shininess, helpers, macros, lighting)
 
 
 # {{{ the generated header
@@ -184,11 +294,16 @@ def header_source(shaders: list[UserShader], header_name: str) -> str:
            f"#define MATERIAL_USER_BASE {USER_BASE}", ""]
     for k, s in enumerate(shaders):
         out += [f"// user shader {k}: {s.display}", f"#define user_material user_material_{k}"]
+        if s.lighting:
+            out.append(f"#define user_lighting user_lighting_{k}")
+        out += [f"#define {h} {h}__user{k}" for h in s.helpers]  # its helpers: its own names
         out += [f"#define PRM_{p.name} (prm[{i}])" for i, p in enumerate(s.params)]
         out.append(f"#line 1 {_c_string(s.display)}")
         out += s.source.replace("\r\n", "\n").removesuffix("\n").split("\n")
         out.append(f"#line {len(out) + 2} {_c_string(header_name)}")  # this header's own lines again
-        out.append("#undef user_material")
+        out += ["#undef user_material"] + (["#undef user_lighting"] if s.lighting else [])
+        out += [f"#undef {h}" for h in s.helpers]
+        out += [f"#undef {name}" for name in s.macros if name not in s.helpers]
         out += [f"#undef PRM_{p.name}" for p in s.params]
     out += ["",
             "// Lane-free dispatch: 1 when `kind` is a user shader's (m filled), else 0.",
@@ -200,6 +315,20 @@ def header_source(shaders: list[UserShader], header_name: str) -> str:
         out.append(f"    case {USER_BASE + k}: user_material_{k}(p, n, prm, m); m->shininess = {s.shininess!r}f; "
                    "return 1;")
     out += ["    }", "    return 0;", "}", ""]
+    lit = [k for k, s in enumerate(shaders) if s.lighting]
+    if lit:  # (without a user lighting nothing of this: the shared lighting's programs as before)
+        out += ["#define MT_USER_LIGHTING 1",
+                "// 1 when `kind` has a user lighting (*c set), else 0.",
+                "NZ_INLINE int mt_user_lighting(int kind, Material m, float3 n_world, float3 pos_world, "
+                "float3 eye_world,",
+                "                               float3 light_pos_world, float3 light_color, float ambient,",
+                "                               __global const float* prm, float3* c)",
+                "{",
+                "    switch (kind) {"]
+        for k in lit:
+            out.append(f"    case {USER_BASE + k}: *c = user_lighting_{k}(m, n_world, pos_world, eye_world, "
+                       "light_pos_world, light_color, ambient, prm); return 1;")
+        out += ["    }", "    return 0;", "}", ""]
     return "\n".join(out)
 
 

@@ -229,7 +229,7 @@ class AmortizedSupersampling(Method):
                r_n_prev=n_prev, width=w, height=h, i_t=i, depth_tol=self.params["depth_tol"], has_buffer=has_buffer,
                rw_b_tilde=self.b_tilde, rw_f_tilde=self.f_tilde, rw_fail=self.fail, rw_aux=self.aux,
                rw_residual_ring=self.ring, ring_slot=t % K, r_shininess=r.d_shininess, rw_b_tilde2=self.b_tilde2,
-               r_sample_static=self.static)
+               r_sample_static=self.static, r_material=r.d_material, r_params=r.d_params)
 
         # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
         extra, extra_base, extra_static = self._adaptive_samples(t)
