@@ -14,7 +14,12 @@ names shared by two user files of one scene.
 
 from __future__ import annotations
 
+import json
+import re
+import shlex
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pyopencl as cl
@@ -321,6 +326,23 @@ def test_user_lighting_with_a_wrong_signature_is_one_line(copy, capfd, old, new)
 
 
 # }}}
+
+def test_readme_toon_command_runs_from_a_copy(tmp_path):
+    """examples/README.md's `run toon` block, as written, in a copy of examples/ outside the repository."""
+    text = (REPO / "examples" / "README.md").read_text()
+    lines = [ln.strip() for b in re.findall(r"<!-- run toon -->\s*```sh\n(.*?)```", text, re.S)
+             for ln in b.splitlines() if ln.strip()]
+    assert lines and all(ln.startswith("workbench run scenes/toon.toml") for ln in lines)
+    study = tmp_path / "study"
+    shutil.copytree(REPO / "examples", study, ignore=shutil.ignore_patterns("out", "__pycache__", ".pytest_cache"))
+    for line in lines:
+        p = subprocess.run([sys.executable, "-m", "workbench.cli", *shlex.split(line)[1:]], cwd=study,
+                           capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, f"{line}\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
+    summary = json.loads((study / "out" / "toon" / "summary.json").read_text())
+    assert summary["scene"] == "example_toon" and list(summary["methods"]) == ["noaa", "ss4", "amortized"]
+    assert all(np.isfinite(v["psnr_mean"]) and 5 < v["psnr_mean"] < 80 for v in summary["methods"].values())
+
 
 # {{{ two user files with helpers of the same name
 
