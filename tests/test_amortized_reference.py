@@ -26,14 +26,16 @@ the reference runs the frame from exactly those, and the two must agree:
 from __future__ import annotations
 
 import copy
+import functools
 import time
 
 import numpy as np
 import pyopencl as cl
 import pytest
 from reference import amortized as ref
+from reference.toon import toon_lighting
 
-from conftest import SESSIONS, camera_table
+from conftest import REPO, SESSIONS, camera_table
 from workbench.core.scene import Scene
 from workbench.engine.alpha_table import update_index
 from workbench.engine.methods.amortized import AmortizedSupersampling, K
@@ -132,6 +134,8 @@ def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
             inp.extra_static = ref.unpack_extra(m.captured_extra_static, fail, 8).reshape(n, K, 2, 4) \
                 if m.params["adaptive"] == "on" else None
             inp.shininess = r.d_shininess.get()
+            inp.lightings = {o: functools.partial(toon_lighting, prm=ob.params) for o, ob in enumerate(scene.objects)
+                             if ob.material == "toon.cl"} or None  # a user lighting (examples/scenes/toon.cl)
         prm = ref.Params(i=update_index(t, m.params["order"]), ring_slot=t % K, table=m._table,  # the table it used
                          tau_b=m.params["tau_b"], tau_e=m.params["tau_e"], depth_tol=m.params["depth_tol"],
                          dynamic=m.dynamic, adaptive=m.params["adaptive"] == "on", relight=m.relight,
@@ -193,13 +197,16 @@ def scenario(name: str):
         sc = Scene.load(SCENES / "moving_light.toml")
         cam = dict(sc.raw["camera"], motion={"type": "pan", "velocity": [0.02, -0.01, 0]})
         return sc.with_camera(camera_table(cam)), 8, {"depth_tol": 0.1, "shading": "native"}
+    if name in ("toon-relight", "toon-native"):  # a user shader's own lighting on relit buffers
+        return Scene.load(REPO / "examples" / "scenes" / "toon.toml"), 8, {"shading": name.split("-")[1]}
     if name == "teapot-relight":  # several objects and materials, relit (the default where light moves)
         return Scene.load(SCENES / "teapot.toml"), 8, {}
     raise KeyError(name)
 
 
 SCENARIOS = ["pan-irregular", "disocclusion-round-robin", "disocclusion-cast", "disocclusion-pan-dynamic",
-             "moving-light-dynamic", "moving-light-relight", "moving-light-native", "teapot-relight"]
+             "moving-light-dynamic", "moving-light-relight", "moving-light-native", "teapot-relight",
+             "toon-relight", "toon-native"]
 _RUNS: dict[str, list[dict]] = {}
 
 

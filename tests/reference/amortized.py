@@ -97,6 +97,8 @@ class Inputs:
     static: np.ndarray | None = None  # relight: (n, 2, 4) the sample's static layer (albedo, depth | normal, ks)
     extra_static: np.ndarray | None = None  # relight: (n, K, 2, 4) the adaptive samples' static layer
     shininess: np.ndarray | None = None  # relight: (objects,) the materials' exponents
+    # relight: {object: f(m, n_world, pos, eye, light, light_color, ambient) -> rgb}, its user lighting
+    lightings: dict | None = None
 
 
 @dataclass
@@ -419,11 +421,13 @@ def reproject_into_buffer(plane: np.ndarray, fr_k: np.ndarray, k: int, obj: np.n
 
 
 def relight(albedo: np.ndarray, normal: np.ndarray, ks: np.ndarray, fr: np.ndarray, obj: np.ndarray,
-            p_obj: np.ndarray, n_geo: np.ndarray, shininess: np.ndarray) -> np.ndarray:
+            p_obj: np.ndarray, n_geo: np.ndarray, shininess: np.ndarray, lightings: dict | None = None) -> np.ndarray:
     """L_t of reconstructed static layers (gather.cl relight8): shade.cl's lighting at frame t of
     albedo, the mean bumped object-space normal (its world direction, turned to the camera's side
     of the surface by the geometric normal) and ks, with Toksvig's lobe for a mean normal of length
-    |n| < 1: s' = s |n| / (|n| + s (1 − |n|)), ks' = ks (1 + s') / (1 + s)."""
+    |n| < 1: s' = s |n| / (|n| + s (1 − |n|)), ks' = ks (1 + s') / (1 + s). An object in `lightings`
+    is lit by its own function instead (gather.cl: mt_user_lighting_x8), given the same record with
+    the normal made unit."""
     from reference.materials import lighting
 
     n = len(obj)
@@ -443,7 +447,11 @@ def relight(albedo: np.ndarray, normal: np.ndarray, ks: np.ndarray, fr: np.ndarr
         s0 = float(shininess[ob])
         s = s0 * length / np.maximum(length + s0 * (1 - length), 1e-6)
         mat = dict(albedo=albedo[sel], ks=ks[sel] * (1 + s) / (1 + s0), shininess=s)
-        out[sel] = lighting(mat, nw, pw, eye, light, lc[:3], lc[3])
+        if lightings and int(ob) in lightings:
+            mat["normal"] = normal[sel] / np.maximum(np.linalg.norm(normal[sel], axis=1, keepdims=True), 1e-15)
+            out[sel] = lightings[int(ob)](mat, nw, pw, eye, light, lc[:3], lc[3])
+        else:
+            out[sel] = lighting(mat, nw, pw, eye, light, lc[:3], lc[3])
     return out
 
 
@@ -523,7 +531,8 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
             wk = np.where(ok, rp.w, 1.0)[:, None]
             a = rp.value / wk
             b = np.asarray(inp.static, np.float64)[:, 1] if prm.native else rp.value2 / wk
-            lit = relight(a[:, :3], b[:, :3], b[:, 3], inp.frame_now, oc, pc[:, :3], nc[:, :3], inp.shininess)
+            lit = relight(a[:, :3], b[:, :3], b[:, 3], inp.frame_now, oc, pc[:, :3], nc[:, :3], inp.shininess,
+                          inp.lightings)
             f_num += np.where(ok[:, None], rp.w[:, None] * lit, 0.0)
         else:
             f_num += rp.value[:, :3]
