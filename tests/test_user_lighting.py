@@ -31,6 +31,7 @@ from test_bad_input import check_one_line
 from conftest import REPO
 from workbench.cli import main
 from workbench.core import user_shaders
+from workbench.core.errors import WorkbenchError
 from workbench.core.materials import material_defines
 from workbench.core.scene import Scene
 from workbench.gpu.context import exactness_options
@@ -310,6 +311,25 @@ def test_readme_toon_command_runs_from_a_copy(tmp_path):
     summary = json.loads((study / "out" / "toon" / "summary.json").read_text())
     assert summary["scene"] == "example_toon" and list(summary["methods"]) == ["noaa", "ss4", "amortized"]
     assert all(np.isfinite(v["psnr_mean"]) and 5 < v["psnr_mean"] < 80 for v in summary["methods"].values())
+
+
+def test_parse_source_finds_top_level_functions_and_macros():
+    src = """// float fake(float x) { } and user_lighting( in a comment
+#define K 2.0f
+#define twice(x) ((x) * K)
+typedef struct { float a; } Cell;
+static const char* s = "float nope(int y) {";
+float hash(float3 p) { if (p.x > 0.0f) { return 1.0f; } return twice(p.y); }
+inline float3 tint(float3 c,
+                   float k)
+{
+    return c * k;
+}
+void user_material(float3 p, float3 n, __global const float* prm, Material* m) { m->albedo = tint(p, hash(p)); }
+"""
+    assert user_shaders.parse_source(src, "f.cl") == (("hash", "tint"), ("K", "twice"), False)
+    with pytest.raises(WorkbenchError, match=r"^f\.cl:2: declares 'user_lighting' but does not define it"):
+        user_shaders.parse_source("// a prototype only\nfloat3 user_lighting(Material m);\n", "f.cl")
 
 
 # {{{ two user files with helpers of the same name
