@@ -316,7 +316,9 @@ def test_readme_toon_command_runs_from_a_copy(tmp_path):
 def test_parse_source_finds_top_level_functions_and_macros():
     src = """// float fake(float x) { } and user_lighting( in a comment
 #define K 2.0f
-#define twice(x) ((x) * K)
+#define twice(x) \\
+    ((x) * K)
+#define body(x) { return x; }
 typedef struct { float a; } Cell;
 static const char* s = "float nope(int y) {";
 float hash(float3 p) { if (p.x > 0.0f) { return 1.0f; } return twice(p.y); }
@@ -327,7 +329,7 @@ inline float3 tint(float3 c,
 }
 void user_material(float3 p, float3 n, __global const float* prm, Material* m) { m->albedo = tint(p, hash(p)); }
 """
-    assert user_shaders.parse_source(src, "f.cl") == (("hash", "tint"), ("K", "twice"), False)
+    assert user_shaders.parse_source(src, "f.cl") == (("hash", "tint"), ("K", "twice", "body"), False)
     with pytest.raises(WorkbenchError, match=r"^f\.cl:2: declares 'user_lighting' but does not define it"):
         user_shaders.parse_source("// a prototype only\nfloat3 user_lighting(Material m);\n", "f.cl")
 

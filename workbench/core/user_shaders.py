@@ -202,9 +202,10 @@ def _blank(source: str) -> str:
 def _top_level(text: str) -> str:
     """Only what lies outside braces (an opening brace at the top kept), preprocessor lines blanked;
     offsets as in `text`."""
-    out, depth = [], 0
+    out, depth, directive = [], 0, False
     for line in text.split("\n"):
-        if depth == 0 and line.lstrip().startswith("#"):
+        if directive or depth == 0 and line.lstrip().startswith("#"):
+            directive = line.rstrip().endswith("\\")  # continued on the next line
             out.append(" " * len(line))
             continue
         keep = []
