@@ -3,7 +3,8 @@
 // reads  r_p_obj, r_n_obj (from pass "surface"), r_frame (frame record of the sample's frame),
 //        r_material (int per object: MaterialInfo.id), r_params (8 floats per object)
 // writes rw_color (float4: rgb, w = depth_view; background colour and depth 0 on a miss)
-// Static layer: material_static_L() (albedo, bump); dynamic layer: lighting_L() at frame t.
+// Static layer: material_static_L() (albedo, bump); dynamic layer: lighting_L() at frame t, or
+// a user shader's own lighting (MT_USER_LIGHTING, user_lighting_L).
 // STATIC_OUT (amortized supersampling's shading = relight / static, §6 intro): also writes
 // rw_static (an unused dummy otherwise), two float4 per sample: [2i] albedo rgb, depth_view; [2i + 1] the bumped
 // object-space normal (unit, not flipped to the camera's side), ks. Zero on a miss.
@@ -80,6 +81,13 @@ __kernel void shade(__global const float4* r_p_obj, __global const float4* r_n_o
     floatL cr, cg, cb;
     lighting_L(&m, vloadL(0, nwx), vloadL(0, nwy), vloadL(0, nwz), vloadL(0, wx), vloadL(0, wy),
                vloadL(0, wz), r_frame[FR_EYE].xyz, r_frame[FR_LIGHT].xyz, lc.xyz, lc.w, &cr, &cg, &cb);
+#ifdef MT_USER_LIGHTING
+    uint lit = 0u;  // the stored lanes: user lightings only there
+    for (int k = 0; k < LANES; ++k) lit |= (base + k < n && obj[k] >= 0) ? 1u << k : 0u;
+    user_lighting_L(vloadL(0, kind), &m, vloadL(0, nwx), vloadL(0, nwy), vloadL(0, nwz), vloadL(0, wx),
+                    vloadL(0, wy), vloadL(0, wz), r_frame[FR_EYE].xyz, r_frame[FR_LIGHT].xyz, lc.xyz, lc.w,
+                    r_params, vloadL(0, off), lit, &cr, &cg, &cb);
+#endif
     float r[LANES], g[LANES], b[LANES];
     vstoreL(cr, 0, r); vstoreL(cg, 0, g); vstoreL(cb, 0, b);
 #ifdef STATIC_OUT
