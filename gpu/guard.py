@@ -104,6 +104,19 @@ def signature(kernel: cl.Kernel) -> list[KernelArg]:
 # }}}
 
 
+# Buffers of a float type that also hold packed bits (amortized's relit normal planes, its edge
+# history's 11/11/10 rgb): buffer -> the (start, stop) element range that holds floats.
+_FLOAT_RANGE: dict[int, tuple[int, int]] = {}
+
+
+def float_range(buf: Any, start: int, stop: int) -> None:
+    """Declare that only elements start..stop-1 of `buf` (a pyopencl array or buffer) are floats:
+    the rest hold packed bits, which the guard must not read as half or float."""
+    if isinstance(buf, cla.Array):
+        buf = buf.base_data if buf.offset else buf.data
+    _FLOAT_RANGE[buf.int_ptr] = (int(start), int(stop))  # a freed buffer's address reused: fewer checks, never more
+
+
 def check(queue: cl.CommandQueue, pass_name: str, kernel: cl.Kernel, args: tuple[Any, ...],
           source_name: str | None = None) -> None:
     """Raise NonFiniteOutput if the launch just queued wrote NaN or Inf to any float buffer."""
@@ -119,10 +132,12 @@ def check(queue: cl.CommandQueue, pass_name: str, kernel: cl.Kernel, args: tuple
         dtype = np.dtype(_FLOAT_TYPES[a.base])
         host = np.empty(buf.size // dtype.itemsize, dtype)
         cl.enqueue_copy(queue, host, buf)  # blocking, after the kernel (in-order queue)
-        bad = ~np.isfinite(host)
+        start, stop = _FLOAT_RANGE.get(buf.int_ptr, (0, host.size))
+        bad = np.zeros(host.shape, bool)
+        bad[start:stop] = ~np.isfinite(host[start:stop])
         if bad.any():
             first = int(np.argmax(bad))
-            n_nan = int(np.count_nonzero(np.isnan(host)))
+            n_nan = int(np.count_nonzero(np.isnan(host[start:stop])))
             where = f"{source_name}:{kernel.function_name}" if source_name else kernel.function_name
             raise NonFiniteOutput(
                 f"kernel guard: pass '{pass_name}' ({where}) wrote {int(bad.sum())} non-finite values "

@@ -71,6 +71,7 @@ from workbench.engine import rng
 from workbench.engine.alpha_table import PHI, SIGMA_JITTER, update_index
 from workbench.engine.alpha_table import load as load_alpha_table
 from workbench.engine.methods.base import Method, Param
+from workbench.gpu import guard
 from workbench.gpu.launch import Pass
 
 K = 4
@@ -142,6 +143,7 @@ class AmortizedSupersampling(Method):
         # b_0..b_3 planes: rgb + depth_view; relit: albedo + depth_view, then 4 planes of normal + ks
         # relit: + K packed normal + ks planes (uint, then ushort: 6 B, gather.cl NRM_PLANES)
         self.buffers = g.zeros((K * n * (7 if self.relight and not self.native else 4),), np.float16)
+        guard.float_range(self.buffers, 0, K * n * 4)  # the packed normal + ks planes are bits
         self.n_buf = [g.zeros((n,), np.uint8), g.zeros((n,), np.uint8)]  # N ping-pong
         self.static = g.zeros((2 * n, 4) if self.relight else (1, 4), np.float32)  # the sample's static layer
         self.b_tilde2 = g.zeros((n, 4) if self.relight else (1, 4), np.float32)  # b~'s normal + ks
@@ -156,6 +158,8 @@ class AmortizedSupersampling(Method):
         resolve = self.resolve
         # edge history ping-pong: packed rgb (uint) + depth (half), 6 B/px (resolve.cl)
         self.history = [g.zeros((n * 3 if resolve else 4,), np.float16) for _ in range(2)]
+        for hist in self.history:  # 11/11/10 rgb as 2 halves' bits, then the depths as halves
+            guard.float_range(hist, 2 * n if resolve else 0, 3 * n if resolve else 4)
         self.resolved = g.empty((n, 3) if resolve else (1, 3), np.float32)
         self.alpha = g.empty((n,), np.float32)
         self.evals = g.empty((n,), np.uint8)
