@@ -38,23 +38,7 @@ inline float3 center_in_prev(__global const float4* fr_now, __global const float
 // The packed history (6 B/px): rgb as unorm 11/11/10 in a uint (a step of 1/2047, under an 8-bit
 // display step; blended with weight 1 - beta, so no value sticks), depth as a half after the n words.
 #pragma OPENCL FP_CONTRACT OFF
-// float -> half, round to nearest even, as vstore_half (update.cl float_to_half: vstore_half is a
-// library call on PoCL).
-inline uint float_to_half(float f) {
-    uint x = as_uint(f);
-    uint sign = (x >> 16) & 0x8000u;
-    uint ax = x & 0x7fffffffu;
-    uint h;
-    if (ax >= 0x47800000u) {  // >= 65536 (after rounding: Inf), Inf, NaN
-        h = ax > 0x7f800000u ? 0x7e00u : 0x7c00u;
-    } else if (ax < 0x38800000u) {  // half subnormal or zero
-        h = as_uint(as_float(ax) + 0.5f) - 0x3f000000u;
-    } else {
-        uint odd = (ax >> 13) & 1u;
-        h = (ax + 0xc8000fffu + odd) >> 13;
-    }
-    return h | sign;
-}
+#include "common/half.cl"  // float_to_half
 inline uint unorm_q(float c, float scale) {  // rint(clamp(c, 0, 1) scale), half to even (the 2^23 add)
     return (uint)((fm_min(fm_max(c, 0.0f), 1.0f) * scale + 0x1p23f) - 0x1p23f);
 }

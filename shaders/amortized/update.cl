@@ -45,25 +45,8 @@ FM_INLINE float alpha_tau_b(__global const float* slice, int n_v, float2 v) {
     return top + (bottom - top) * fy;
 }
 
-// float -> half, round to nearest even, as vstore_half (F. Giesen's float_to_half_fast3):
-// normals by rebiasing the exponent with the rounding carry, subnormals by the hardware's own
-// rounding of an add to 0.5 (whose ulp is the smallest half subnormal), Inf/NaN kept.
 #pragma OPENCL FP_CONTRACT OFF
-FM_INLINE uint float_to_half(float f) {
-    uint x = as_uint(f);
-    uint sign = (x >> 16) & 0x8000u;
-    uint ax = x & 0x7fffffffu;
-    uint h;
-    if (ax >= 0x47800000u) {  // >= 65536 (after rounding: Inf), Inf, NaN
-        h = ax > 0x7f800000u ? 0x7e00u : 0x7c00u;
-    } else if (ax < 0x38800000u) {  // half subnormal or zero
-        h = as_uint(as_float(ax) + 0.5f) - 0x3f000000u;
-    } else {
-        uint odd = (ax >> 13) & 1u;
-        h = (ax + 0xc8000fffu + odd) >> 13;  // ax - (112 << 23) + 0xfff + odd, mod 2^32
-    }
-    return h | sign;
-}
+#include "common/half.cl"  // float_to_half, float_to_half8: vstore_half's rounding (common/half.cl)
 #pragma OPENCL FP_CONTRACT ON
 
 FM_INLINE void store_half4(__global half* base, int p, float4 v) {
@@ -102,18 +85,7 @@ FM_INLINE float8 alpha_tau_b8(__global const float* slice, int n_v, float8 vx, f
     return top + (bottom - top) * fy;
 }
 
-// float_to_half for 8 lanes (the same branches as selects).
 #pragma OPENCL FP_CONTRACT OFF
-FM_INLINE uint8 float_to_half8(float8 f) {
-    uint8 x = as_uint8(f);
-    uint8 sign = (x >> 16) & 0x8000u;
-    uint8 ax = x & 0x7fffffffu;
-    uint8 big = ax > 0x7f800000u ? (uint8)(0x7e00u) : (uint8)(0x7c00u);
-    uint8 sub = as_uint8(as_float8(ax) + 0.5f) - 0x3f000000u;
-    uint8 nrm = (ax + 0xc8000fffu + ((ax >> 13) & 1u)) >> 13;
-    uint8 h = ax >= 0x47800000u ? big : (ax < 0x38800000u ? sub : nrm);
-    return h | sign;
-}
 
 // RELIGHT's packed normal + ks (gather.cl nrm_decode8): each component as rint(2047 c) + 2048 in
 // 12 bits, ks as rint(4095 ks); lo = x | y << 12 | z << 24 (z's low 8 bits), hi = z >> 8 | ks << 4.
