@@ -69,6 +69,7 @@ class DeviceInfo:
     global_mem_bytes: int
     version: str  # the device's OpenCL version string
     device: cl.Device = field(compare=False, repr=False)
+    problem: str = field(default="", compare=False)  # why a kernel does not build there ("" = it builds)
 
 
 CORRECT_DIVIDE_SQRT = "-cl-fp32-correctly-rounded-divide-sqrt"
@@ -117,8 +118,31 @@ def _device_type(d: cl.Device) -> str:
     return "/".join(n for n, bit in _TYPES if bit and d.type & bit) or str(d.type)
 
 
+_PROBE_SOURCE = "__kernel void probe(__global float* a) { a[get_global_id(0)] = 1.0f; }"
+_PROBLEMS: dict[int, str] = {}
+
+
+def build_problem(d: cl.Device) -> str:
+    """"" where a one-line kernel builds on the device, else the first error line of its build log
+    (cached per device). A PoCL whose LLVM predates the CPU (the wheel's PoCL 3.0, LLVM 14, on AMD
+    Zen 5) lists a device that builds nothing: "unknown target CPU 'generic'"."""
+    key = int(d.int_ptr)
+    if key not in _PROBLEMS:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                cl.Program(cl.Context(devices=[d]), _PROBE_SOURCE).build()
+            _PROBLEMS[key] = ""
+        except cl.Error as exc:
+            lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+            errors = [ln for ln in lines if "error" in ln.lower() and "build" not in ln.lower()]
+            _PROBLEMS[key] = (errors or lines or [type(exc).__name__])[0]
+    return _PROBLEMS[key]
+
+
 def devices() -> list[DeviceInfo]:
-    """Every OpenCL device of every platform, in platform order, each with a unique spec."""
+    """Every OpenCL device of every platform, in platform order, each with a unique spec and, for
+    one that cannot build a kernel, the reason (`problem`)."""
     try:
         pairs = [(p, d) for p in cl.get_platforms() for d in p.get_devices()]
     except cl.Error as exc:  # no ICD loader platform at all: LogicError PLATFORM_NOT_FOUND_KHR
@@ -130,16 +154,18 @@ def devices() -> list[DeviceInfo]:
         k = names[:i].count(base) + 1
         spec = base if names.count(base) == 1 else f"{base} #{k}"
         out.append(DeviceInfo(spec, p.name.strip(), d.name.strip(), _device_type(d), int(d.max_compute_units),
-                              int(d.global_mem_size), d.version.strip(), d))
+                              int(d.global_mem_size), d.version.strip(), d, build_problem(d)))
     return out
 
 
 def default_device(infos: list[DeviceInfo]) -> DeviceInfo:
-    """PoCL when present (the device CI and the tests run on), else the first device."""
-    for info in infos:
+    """The first PoCL device that builds kernels (the device CI and the tests run on), else the
+    first device that does, else the first device (whose builds then fail with its reason)."""
+    usable = [i for i in infos if not i.problem] or infos
+    for info in usable:
         if "portable" in info.platform.lower() or "pocl" in info.platform.lower():
             return info
-    return infos[0]
+    return usable[0]
 
 
 def _pick(spec: str | None) -> DeviceInfo:

@@ -68,6 +68,8 @@ def device_lanes() -> list[tuple[str, int]]:
         return []
     out = []
     for info in infos:
+        if info.problem:  # lists itself but builds nothing (workbench devices says why)
+            continue
         pocl = "portable" in info.platform.lower() or "pocl" in info.platform.lower()
         for lanes in (1, 8) if pocl else (context.choose_lanes(info),):
             out.append((info.spec, lanes))

@@ -85,6 +85,8 @@ def cmd_devices(args: argparse.Namespace) -> int:
         print(f"platform '{platform}'")
         for i in (i for i in infos if i.platform == platform):
             mark = f"  <- {note}" if i.spec == chosen else ""
+            if i.problem:
+                mark += f"  [cannot build kernels: {i.problem}]"
             print(f"  --device '{i.spec}'  {i.type}, {i.compute_units} compute units, "
                   f"{i.global_mem_bytes / 2**30:.1f} GiB, {i.version}, LANES {choose_lanes(i)}{mark}")
     return 0
