@@ -237,3 +237,28 @@ def test_programs_get_correctly_rounded_divide_and_sqrt(gpu):
         want_q, want_r = a / b, np.sqrt(a)
     assert np.array_equal(d_q.get().view(np.uint32), want_q.view(np.uint32))
     assert np.array_equal(d_r.get().view(np.uint32), want_r.view(np.uint32))
+
+
+def test_a_device_that_builds_nothing_is_listed_with_why_and_not_picked(capsys, monkeypatch, gpu):
+    """A device whose compiler fails on every kernel (the pyopencl wheel's PoCL 3.0 on a CPU its
+    LLVM 14 does not know) is listed with the reason, and neither the default nor a per-device
+    test target; the usable device stays the default even when the broken one comes first."""
+    import dataclasses
+
+    import conftest
+    from workbench.engine import devices as engine_devices
+
+    assert context.build_problem(gpu.info.device) == "", "the device the tests run on builds kernels"
+    broken = dataclasses.replace(gpu.info, spec=gpu.info.spec + " (old LLVM)",
+                                 problem="error: unknown target CPU 'generic'")
+    infos = [broken, gpu.info]
+    assert context.default_device(infos) is gpu.info
+    assert context.default_device([broken]) is broken, "with nothing usable the first is opened (and says why)"
+    monkeypatch.setattr(engine_devices, "devices", lambda: infos)
+    monkeypatch.setattr(context, "devices", lambda: infos)
+    assert main(["devices"]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if broken.spec in ln)
+    assert "[cannot build kernels: error: unknown target CPU 'generic']" in line and "<- default" not in line
+    assert "<- default" in next(ln for ln in out.splitlines() if f"'{gpu.info.spec}'" in ln)
+    assert all(spec != broken.spec for spec, _ in conftest.device_lanes())
