@@ -99,7 +99,10 @@ def test_device_flag_picks_the_device(tmp_path, gpu):
     """--device with the listed name, or a unique part of it, renders on that device (summary.json says so)."""
     import json
 
-    for spec in (gpu.info.spec, gpu.info.name.split("-")[0].upper()):
+    specs = [i.spec.lower() for i in context.devices()]
+    parts = [p.upper() for p in gpu.info.name.split("-") if sum(p.lower() in s for s in specs) == 1]
+    assert parts, f"no part of {gpu.info.name!r} names it alone among {specs}"
+    for spec in (gpu.info.spec, parts[0]):
         out = tmp_path / spec.replace(" ", "_").replace(":", "")
         assert main(["run", str(BRICK_PAN), *TINY_RUN, "--device", spec, "--out", str(out)]) == 0
         assert json.loads((out / "summary.json").read_text())["device"] == gpu.device_name
@@ -254,6 +257,7 @@ def test_a_device_that_builds_nothing_is_listed_with_why_and_not_picked(capsys, 
     infos = [broken, gpu.info]
     assert context.default_device(infos) is gpu.info
     assert context.default_device([broken]) is broken, "with nothing usable the first is opened (and says why)"
+    monkeypatch.delenv(context.ENV, raising=False)  # set by earlier tests' --device
     monkeypatch.setattr(engine_devices, "devices", lambda: infos)
     monkeypatch.setattr(context, "devices", lambda: infos)
     assert main(["devices"]) == 0
