@@ -190,7 +190,7 @@ def _devices() -> list:
     from workbench.gpu.context import GpuError, devices
 
     try:
-        return devices()
+        return [i for i in devices() if not i.problem]  # one that builds nothing says why in `workbench devices`
     except GpuError:
         return []
 

@@ -34,7 +34,7 @@ from workbench.core import user_shaders
 from workbench.core.errors import WorkbenchError
 from workbench.core.materials import material_defines
 from workbench.core.scene import Scene
-from workbench.gpu.context import exactness_options
+from workbench.gpu.context import default_device, devices, exactness_options
 
 EXAMPLES = REPO / "examples" / "scenes"
 SHADERS = REPO / "shaders"
@@ -109,7 +109,7 @@ def toon_program(tmp_path_factory):
     os.environ["WORKBENCH_CACHE"] = str(tmp_path_factory.mktemp("cache"))
     shaders = [user_shaders.load(f, EXAMPLES, "t.toml", "m") for f in ("toon.cl", "stripes.cl")]
     assert shaders[0].lighting and not shaders[1].lighting
-    ctx = cl.create_some_context(interactive=False)
+    ctx = cl.Context([default_device(devices()).device])  # the device the tests run on
     opts = [f"-D{k}={v}" for k, v in {**material_defines(), **user_shaders.define(shaders)}.items()]
     prg = cl.Program(ctx, HARNESS).build(options=["-I", str(SHADERS), *opts, *exactness_options(ctx.devices[0])])
     return ctx, prg
