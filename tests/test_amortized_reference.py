@@ -107,9 +107,10 @@ class Recording(AmortizedSupersampling):
         return extra, base, static
 
 
-def run_frames(scene: Scene, frames: int, **params) -> list[dict]:
-    """Render frames 0..frames-1 and run the reference on each from the same inputs and state."""
-    r = Renderer(scene, W, H)
+def run_frames(scene: Scene, frames: int, gpu=None, **params) -> list[dict]:
+    """Render frames 0..frames-1 (on `gpu`, default: the default context) and run the reference on
+    each from the same inputs and state."""
+    r = Renderer(scene, W, H, gpu)
     m = Recording(r, seed=SEED, **params)
     n = W * H
     out = []
@@ -207,16 +208,19 @@ def scenario(name: str):
 SCENARIOS = ["pan-irregular", "disocclusion-round-robin", "disocclusion-cast", "disocclusion-pan-dynamic",
              "moving-light-dynamic", "moving-light-relight", "moving-light-native", "teapot-relight",
              "toon-relight", "toon-native"]
-_RUNS: dict[str, list[dict]] = {}
+_RUNS: dict[tuple[str, str, int], list[dict]] = {}
 
 
 @pytest.fixture(params=SCENARIOS)
-def frames(request, gpu):
+def frames(request, cl_gpu):
+    """The scenario's frames on every device and LANES (conftest.cl_gpu): gather stays 8 pixels per
+    work-item at either LANES, update and resolve follow it."""
     name = request.param
-    if name not in _RUNS:
+    key = (name, cl_gpu.info.spec, cl_gpu.lanes)
+    if key not in _RUNS:
         sc, n_frames, params = scenario(name)
-        _RUNS[name] = run_frames(sc, n_frames, **params)
-    return _RUNS[name]
+        _RUNS[key] = run_frames(sc, n_frames, cl_gpu, **params)
+    return _RUNS[key]
 
 
 def where(mask: np.ndarray) -> str:

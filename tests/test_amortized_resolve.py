@@ -30,12 +30,12 @@ def _scene(name: str) -> Scene:
 
 
 @pytest.mark.parametrize("name", ["teapot", "pan-box"])
-def test_resolve_matches_reference(gpu, name):
+def test_resolve_matches_reference(cl_gpu, name):
     """Output to 1e-4 and history to one storage step where kernel and reference take the same
     decision; the decision (history used or not) differs on at most 0.5 % of pixels (float32
     against float64 at the depth-range and frustum thresholds), and is taken on enough pixels to matter."""
     sc = _scene(name)
-    r = Renderer(sc, W, H)
+    r = Renderer(sc, W, H, cl_gpu)  # every device and LANES (resolve.cl is written for LANES pixels)
     m = AmortizedSupersampling(r, seed=3)
     used_total = 0
     last = None

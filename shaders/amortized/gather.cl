@@ -52,21 +52,14 @@
 #ifdef RELIGHT
 #include "materials.cl"
 #endif
+#include "common/simd8.cl"
 
 #define K 4
-#define NL 8
 
 inline float4 abs4(float4 x) { return x < 0.0f ? -x : x; }
 inline float4 min4(float4 a, float4 b) { return a < b ? a : b; }
 inline float4 max4(float4 a, float4 b) { return a > b ? a : b; }
 inline float4 clamp4(float4 x, float lo, float hi) { return min4(max4(x, (float4)(lo)), (float4)(hi)); }
-
-FM_INLINE float8 abs8(float8 x) { return x < 0.0f ? -x : x; }
-FM_INLINE float8 min8(float8 a, float8 b) { return a < b ? a : b; }
-FM_INLINE float8 max8(float8 a, float8 b) { return a > b ? a : b; }
-FM_INLINE float8 clamp8(float8 x, float lo, float hi) { return min8(max8(x, (float8)(lo)), (float8)(hi)); }
-FM_INLINE int8 iclamp8(int8 x, int lo, int hi) { return x < lo ? (int8)(lo) : (x > hi ? (int8)(hi) : x); }
-FM_INLINE float8 floor8(float8 x) { float8 t = convert_float8(convert_int8_rtz(x)); return t > x ? t - 1.0f : t; }
 
 // Lane masks (int8, -1 = on) and their bits (bit j = lane j), with vector operations: the
 // element-by-element loops these replace cost ~8 scalar operations per mask per reconstruction.
@@ -81,11 +74,7 @@ FM_INLINE int8 bits_mask8(uint bits) { return ((int8)((int)bits) & LANE_BITS) !=
 
 typedef struct { float4 x, y, z; } Lanes3;
 // 8 lanes as a vector or element by element (vload8/vstore8 on private arrays are library calls on PoCL).
-typedef union { float8 v; float s[NL]; } F8;
-typedef union { int8 v; int s[NL]; } I8;
-typedef union { ulong8 v; ulong s[NL]; } UL8;
 typedef union { float4 v; float s[4]; } F4;
-typedef union { uint8 v; uint s[NL]; } U8;
 
 // RELIGHT's second plane of each buffer (normal + ks) packed in 48 bits: a uint (x, y in 12 bits
 // each, z's low 8) and a ushort (z's high 4, ks in 12). x, y, z are the mean normal's components as
@@ -502,12 +491,10 @@ FM_INLINE void g_surface_tangents(__global const float4* fr_now, int o, float3 p
     float4 k = fr_now[FR_INTR];
     float a = (px_now.x - k.z) / k.x, b = (px_now.y - k.w) / k.y;
     float3 d = fr_now[FR_CAM + 0].xyz * a + fr_now[FR_CAM + 1].xyz * b + fr_now[FR_CAM + 2].xyz;
-    float denom = g_dot3(nw, d);
-    if (fm_abs(denom) < 1e-6f) denom = denom < 0.0f ? -1e-6f : 1e-6f;
-    float u = g_dot3(nw, pw - fr_now[FR_EYE].xyz) / denom;
+    float3 rel = pw - fr_now[FR_EYE].xyz;
     float3 ddx = fr_now[FR_CAM + 0].xyz / k.x, ddy = fr_now[FR_CAM + 1].xyz / k.y;
-    float3 dpx = u * (ddx - d * (g_dot3(nw, ddx) / denom));
-    float3 dpy = u * (ddy - d * (g_dot3(nw, ddy) / denom));
+    float3 dpx, dpy;
+    SURFACE_TANGENTS(float, g_dot3, nw, d, rel, ddx, ddy, dpx, dpy);
     *t_x = g_linear3(inv, dpx);
     *t_y = g_linear3(inv, dpy);
 }
@@ -556,7 +543,7 @@ FM_INLINE V8 v8_linear(__global const float4* m, V8 v) {
     return r;
 }
 FM_INLINE float8 v8_dot(V8 a, V8 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-FM_INLINE float8 v8_dot3(V8 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+#define V8_DOT(a, b) ((a).x * (b).x + (a).y * (b).y + (a).z * (b).z)  // V8 with V8 or float3, as v8_dot
 // Row e of object o's 3×4 map into buffer k's camera (r_lanes lane k), as 4 scalars.
 #define LANE(C, e, k) (((__global const float*)((C) + (e)))[k])
 
@@ -682,20 +669,16 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
 #ifdef RELIGHT
         lpx.v = Pc.x; lpy.v = Pc.y; lpz.v = Pc.z;
 #endif
-        // Surface tangents at x_c (frame.cl surface_tangents).
+        // Surface tangents at x_c (frame.cl SURFACE_TANGENTS).
         V8 t_x, t_y;
         {
             V8 pw_c = v8_affine(m, Pc);
             float3 eye = fr_now[FR_EYE].xyz;
             V8 rel = {pw_c.x - eye.x, pw_c.y - eye.y, pw_c.z - eye.z};
-            float8 denom = v8_dot(nwv, d_c);
-            denom = abs8(denom) < 1e-6f ? (denom < 0.0f ? (float8)(-1e-6f) : (float8)(1e-6f)) : denom;
-            float8 u = v8_dot(nwv, rel) / denom;
             float4 k = fr_now[FR_INTR];
             float3 ddx = fr_now[FR_CAM + 0].xyz / k.x, ddy = fr_now[FR_CAM + 1].xyz / k.y;
-            float8 sx_ = v8_dot3(nwv, ddx) / denom, sy_ = v8_dot3(nwv, ddy) / denom;
-            V8 dpx = {u * (ddx.x - d_c.x * sx_), u * (ddx.y - d_c.y * sx_), u * (ddx.z - d_c.z * sx_)};
-            V8 dpy = {u * (ddy.x - d_c.x * sy_), u * (ddy.y - d_c.y * sy_), u * (ddy.z - d_c.z * sy_)};
+            V8 dpx, dpy;
+            SURFACE_TANGENTS(float8, V8_DOT, nwv, d_c, rel, ddx, ddy, dpx, dpy);
             t_x = v8_linear(inv, dpx);
             t_y = v8_linear(inv, dpy);
         }
@@ -718,10 +701,8 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
             float8 dyz = c8 * t_y.x + c9 * t_y.y + c10 * t_y.z;
             float8 iz = inv_depth8(Z);
             float fxk = intr[0 + k], fyk = intr[4 + k];
-            float8 j00 = fxk * iz * (dxx - X * iz * dxz);
-            float8 j10 = fyk * iz * (dxy - Y * iz * dxz);
-            float8 j01 = fxk * iz * (dyx - X * iz * dyz);
-            float8 j11 = fyk * iz * (dyy - Y * iz * dyz);
+            float8 j00, j01, j10, j11;
+            JACOBIAN(fxk, fyk, iz, X, Y, dxx, dxy, dxz, dyx, dyy, dyz, j00, j01, j10, j11);  // eq. 15
             rr[k].v = clamp8(0.5f * max8(abs8(j00) + abs8(j01), abs8(j10) + abs8(j11)), 1e-3f, 64.0f);
             pcx[k].v = X; pcy[k].v = Y; pcz[k].v = Z;
             pqx[k].v = c0 * Pq.x + c1 * Pq.y + c2 * Pq.z + c3;
@@ -803,10 +784,8 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
                 pc = lanes_affine(C, Pcv);
                 Lanes3 dx = lanes_linear(C, t_x), dy = lanes_linear(C, t_y);
                 float4 iz = inv_depth4(pc.z);
-                float4 j00 = r_lanes[0] * iz * (dx.x - pc.x * iz * dx.z);
-                float4 j10 = r_lanes[1] * iz * (dx.y - pc.y * iz * dx.z);
-                float4 j01 = r_lanes[0] * iz * (dy.x - pc.x * iz * dy.z);
-                float4 j11 = r_lanes[1] * iz * (dy.y - pc.y * iz * dy.z);
+                float4 j00, j01, j10, j11;
+                JACOBIAN(r_lanes[0], r_lanes[1], iz, pc.x, pc.y, dx.x, dx.y, dx.z, dy.x, dy.y, dy.z, j00, j01, j10, j11);
                 r = footprint_radius4(j00, j01, j10, j11);
                 float3 sp = reproject(fr_prev, oc, Pcv);
                 float2 d = xc - sp.xy;

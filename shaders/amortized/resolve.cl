@@ -17,12 +17,14 @@
 // params have_history, beta (weight of f_t where the history is used), depth_tol. At a silhouette
 //        the history mixes both sides by design, so its depth is tested against the range of the
 //        3×3 samples' depths, not one depth; the colour clip rejects the rest.
-// Global size (ceil(width / 8), height): one work-item does 8 consecutive pixels of a row. The
-// unstable test is a bit mask over the 3×10 fail bytes around them; only unstable pixels (a few
-// per cent: silhouettes) run the per-pixel history path, the rest copy f_t and write the history.
+// Global size (ceil(width / LANES), height): one work-item does LANES consecutive pixels of a row
+// (common/lanes.cl: 1 on a GPU, 8 on PoCL). The unstable test is a bit mask over the
+// 3×(LANES + 2) fail bytes around them; only unstable pixels (a few per cent: silhouettes) run the
+// per-pixel history path, the rest copy f_t and write the history.
 
 #include "common/frame.cl"
 #include "common/fetch.cl"
+#include "common/lanes.cl"
 
 // The pixel center's screen position in frame t-1: the sample point's motion, carried to the
 // center (the sample lies within ~1 px of it, where the motion is locally a translation).
@@ -139,22 +141,21 @@ inline float3 resolve_px(__global const float* r_color, __global const float4* r
     return out;
 }
 
-#define NL 8
 
 __kernel void resolve(__global const float* r_color, __global const uchar* r_fail,
                       __global const float4* r_p_sample, __global const float4* r_n_sample,
                       __global const float4* r_frame_now, __global const float4* r_frame_prev,
                       __global const half* r_history, int width, int height, int have_history, float beta,
                       float depth_tol, __global half* rw_history, __global float* rw_color_out) {
-    int xb = get_global_id(0) * NL, y = get_global_id(1);
+    int xb = get_global_id(0) * LANES, y = get_global_id(1);
     if (xb >= width) return;
-    int nvalid = min(NL, width - xb);
+    int nvalid = min(LANES, width - xb);
     // Unstable (a buffer of this pixel or of a neighbour failed: silhouettes, disocclusion), as
     // bits: column xb - 1 + c (clamped) in bit c of `cols`, lane j sees bits j..j + 2.
     uint cols = 0u;
     if (have_history) {
         int y0 = y > 0 ? y - 1 : 0, y2 = y < height - 1 ? y + 1 : height - 1;
-        for (int c = 0; c < NL + 2; ++c) {
+        for (int c = 0; c < LANES + 2; ++c) {
             int x = xb - 1 + c;
             x = x < 0 ? 0 : (x > width - 1 ? width - 1 : x);
             uint any = r_fail[y0 * width + x] | r_fail[y * width + x] | r_fail[y2 * width + x];

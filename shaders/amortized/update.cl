@@ -16,10 +16,12 @@
 //        image the host reads without a copy),
 //        rw_alpha (float alpha_t = min(1, K max(...)), rw_evals (uchar: 1 + extra evaluations)
 // In-place writing of b_i(t) is safe: every read of the buffers happened in pass "gather".
-// Global size (ceil(width / 8), height): one work-item does 8 consecutive pixels of a row as
-// float8 SIMD (PoCL does not vectorize the one-pixel form's work-group loop: "value used outside
-// the loop"), lanes past the row's end compute on the last pixel and are not stored; the rare
-// pixels with adaptive samples (§5.3) add them lane by lane.
+// Written once for one pixel in the lane types of common/lanes.cl, compiled for LANES pixels per
+// work-item: global size (ceil(width / LANES), height). LANES = 1 is the GPU form; LANES = 8 runs
+// 8 consecutive pixels of a row as float8 SIMD (PoCL does not vectorize the one-pixel form's
+// work-group loop: "value used outside the loop"). Lanes past the row's end compute on the last
+// pixel and are not stored; the rare pixels with adaptive samples (§5.3) add them lane by lane.
+// Every per-lane loop runs over all LANES (unrolled, so the unions FL/IL/UL stay in registers).
 //
 // No OpenCL built-in calls (fmax, clamp, floor, mix, rint, popcount, vstore_half4): on PoCL each
 // is a library call (common/fastmath.cl). Their inline forms give the same bits: mix(a, b, f) is
@@ -29,24 +31,12 @@
 // work-item; see BENCHMARKS.md for this form.
 
 #include "common/fastmath.cl"
+#include "common/lanes.cl"
 
 #define K 4
 
-// Bilinear lookup of alpha_tau_b over v in [0, 1]^2 (axes of n_v samples, both ends included).
-FM_INLINE float alpha_tau_b(__global const float* slice, int n_v, float2 v) {
-    float ux = fm_clamp(v.x, 0.0f, 1.0f) * (float)(n_v - 1), uy = fm_clamp(v.y, 0.0f, 1.0f) * (float)(n_v - 1);
-    float qx = fm_floor(ux), qy = fm_floor(uy);
-    float fx = ux - qx, fy = uy - qy;
-    int x0 = fm_imin((int)qx, n_v - 1), y0 = fm_imin((int)qy, n_v - 1);
-    int x1 = fm_imin(x0 + 1, n_v - 1), y1 = fm_imin(y0 + 1, n_v - 1);
-    float a = slice[y0 * n_v + x0], b = slice[y0 * n_v + x1];
-    float c = slice[y1 * n_v + x0], d = slice[y1 * n_v + x1];
-    float top = a + (b - a) * fx, bottom = c + (d - c) * fx;
-    return top + (bottom - top) * fy;
-}
-
 #pragma OPENCL FP_CONTRACT OFF
-#include "common/half.cl"  // float_to_half, float_to_half8: vstore_half's rounding (common/half.cl)
+#include "common/half.cl"  // float_to_half, float_to_halfL: vstore_half's rounding (common/half.cl)
 #pragma OPENCL FP_CONTRACT ON
 
 FM_INLINE void store_half4(__global half* base, int p, float4 v) {
@@ -54,34 +44,22 @@ FM_INLINE void store_half4(__global half* base, int p, float4 v) {
     ((__global uint2*)base)[p] = w;
 }
 
-FM_INLINE float rint_pos(float x) { return (x + 0x1p23f) - 0x1p23f; }  // 0 <= x < 2^22, round half even
-
-#define NL 8
-typedef union { float8 v; float s[NL]; } F8;
-typedef union { int8 v; int s[NL]; } I8;
-typedef union { uint8 v; uint s[NL]; } U8;
-FM_INLINE float8 min8(float8 a, float8 b) { return a < b ? a : b; }
-FM_INLINE float8 max8(float8 a, float8 b) { return a > b ? a : b; }
-FM_INLINE float8 clamp8(float8 x, float lo, float hi) { return min8(max8(x, (float8)(lo)), (float8)(hi)); }
-FM_INLINE float8 abs8(float8 x) { return x < 0.0f ? -x : x; }
-FM_INLINE float8 floor8(float8 x) { float8 t = convert_float8(convert_int8_rtz(x)); return t > x ? t - 1.0f : t; }
-FM_INLINE int8 imin8(int8 a, int b) { return a < b ? a : (int8)(b); }
-
-// alpha_tau_b for 8 lanes: the addressing as int8, the four taps read lane by lane.
-FM_INLINE float8 alpha_tau_b8(__global const float* slice, int n_v, float8 vx, float8 vy) {
-    float8 ux = clamp8(vx, 0.0f, 1.0f) * (float)(n_v - 1), uy = clamp8(vy, 0.0f, 1.0f) * (float)(n_v - 1);
-    float8 qx = floor8(ux), qy = floor8(uy);
-    float8 fx = ux - qx, fy = uy - qy;
-    int8 x0 = imin8(convert_int8(qx), n_v - 1), y0 = imin8(convert_int8(qy), n_v - 1);
-    int8 x1 = imin8(x0 + 1, n_v - 1), y1 = imin8(y0 + 1, n_v - 1);
-    I8 ia, ib, ic, id;
+// alpha_tau_b(v) (§5.2): the bilinear lookup of the slice over v in [0, 1]^2 (axes of n_v samples,
+// both ends included); the addressing in lanes, the four taps read lane by lane.
+FM_INLINE floatL alpha_tau_b(__global const float* slice, int n_v, floatL vx, floatL vy) {
+    floatL ux = clampL(vx, 0.0f, 1.0f) * (float)(n_v - 1), uy = clampL(vy, 0.0f, 1.0f) * (float)(n_v - 1);
+    floatL qx = floorL(ux), qy = floorL(uy);
+    floatL fx = ux - qx, fy = uy - qy;
+    intL x0 = iminL(convert_intL(qx), n_v - 1), y0 = iminL(convert_intL(qy), n_v - 1);
+    intL x1 = iminL(x0 + 1, n_v - 1), y1 = iminL(y0 + 1, n_v - 1);
+    IL ia, ib, ic, id;
     ia.v = y0 * n_v + x0; ib.v = y0 * n_v + x1; ic.v = y1 * n_v + x0; id.v = y1 * n_v + x1;
-    F8 a, b, c, d;
+    FL a, b, c, d;
 #pragma unroll
-    for (int j = 0; j < NL; ++j) {
+    for (int j = 0; j < LANES; ++j) {
         a.s[j] = slice[ia.s[j]]; b.s[j] = slice[ib.s[j]]; c.s[j] = slice[ic.s[j]]; d.s[j] = slice[id.s[j]];
     }
-    float8 top = a.v + (b.v - a.v) * fx, bottom = c.v + (d.v - c.v) * fx;
+    floatL top = a.v + (b.v - a.v) * fx, bottom = c.v + (d.v - c.v) * fx;
     return top + (bottom - top) * fy;
 }
 
@@ -89,14 +67,14 @@ FM_INLINE float8 alpha_tau_b8(__global const float* slice, int n_v, float8 vx, f
 
 // RELIGHT's packed normal + ks (gather.cl nrm_decode8): each component as rint(2047 c) + 2048 in
 // 12 bits, ks as rint(4095 ks); lo = x | y << 12 | z << 24 (z's low 8 bits), hi = z >> 8 | ks << 4.
-FM_INLINE uint8 nrm_q8(float8 c) { return convert_uint8((min8(max8(c, (float8)(-1.0f)), (float8)(1.0f)) * 2047.0f + 2048.0f + 0x1p23f) - 0x1p23f); }
-FM_INLINE uint8 ks_q8(float8 c) { return convert_uint8((min8(max8(c, (float8)(0.0f)), (float8)(1.0f)) * 4095.0f + 0x1p23f) - 0x1p23f); }
+FM_INLINE uintL nrm_qL(floatL c) { return convert_uintL((minL(maxL(c, (floatL)(-1.0f)), (floatL)(1.0f)) * 2047.0f + 2048.0f + 0x1p23f) - 0x1p23f); }
+FM_INLINE uintL ks_qL(floatL c) { return convert_uintL((minL(maxL(c, (floatL)(0.0f)), (floatL)(1.0f)) * 4095.0f + 0x1p23f) - 0x1p23f); }
 FM_INLINE uint nrm_q1(float c) { return (uint)((fm_min(fm_max(c, -1.0f), 1.0f) * 2047.0f + 2048.0f + 0x1p23f) - 0x1p23f); }
 FM_INLINE uint ks_q1(float c) { return (uint)((fm_min(fm_max(c, 0.0f), 1.0f) * 4095.0f + 0x1p23f) - 0x1p23f); }
-FM_INLINE void nrm_pack8(float8 x, float8 y, float8 z, float8 ks, uint8* lo, uint8* hi) {
-    uint8 qz = nrm_q8(z);
-    *lo = nrm_q8(x) | (nrm_q8(y) << 12) | ((qz & 0xffu) << 24);
-    *hi = (qz >> 8) | (ks_q8(ks) << 4);
+FM_INLINE void nrm_pack(floatL x, floatL y, floatL z, floatL ks, uintL* lo, uintL* hi) {
+    uintL qz = nrm_qL(z);
+    *lo = nrm_qL(x) | (nrm_qL(y) << 12) | ((qz & 0xffu) << 24);
+    *hi = (qz >> 8) | (ks_qL(ks) << 4);
 }
 FM_INLINE void nrm_store1(__global half* buffers, int npx, int k, int p, float4 v) {
     uint qz = nrm_q1(v.z);
@@ -116,17 +94,17 @@ __kernel void update(__global const float4* r_sample,
                      __global float* rw_alpha, __global uchar* rw_evals,
                      __global const float4* r_sample_static, __global const float4* r_b_tilde2,
                      __global const float4* r_extra_static) {  // RELIGHT only (else one dummy float4 each)
-    int xb = get_global_id(0) * NL, y = get_global_id(1);
+    int xb = get_global_id(0) * LANES, y = get_global_id(1);
     if (xb >= width) return;
-    int nvalid = fm_imin(NL, width - xb);
+    int nvalid = fm_imin(LANES, width - xb);
     int npx = width * height;
     int row = y * width;
 
-    F8 sr, sg, sb, btr, btg, btb, btw, vx, vy, np, dq, ftr, ftg, ftb, ftw, eps;
-    I8 fl, base;
+    FL sr, sg, sb, btr, btg, btb, btw, vx, vy, np, dq, ftr, ftg, ftb, ftw, eps;
+    IL fl, base;
     int any_extra = 0;
 #pragma unroll
-    for (int j = 0; j < NL; ++j) {
+    for (int j = 0; j < LANES; ++j) {
         int p = row + fm_imin(xb + j, width - 1);
         float4 s = r_sample[p], bt = r_b_tilde[p], aux = r_aux[p], ft = r_f_tilde[p];
         sr.s[j] = s.x; sg.s[j] = s.y; sb.s[j] = s.z;
@@ -140,39 +118,39 @@ __kernel void update(__global const float4* r_sample,
         eps.s[j] = r_eps_hat[p];
 #endif
     }
-    float8 n_prev = np.v;
+    floatL n_prev = np.v;
 
     // alpha (eq. 21, 26): a per-pixel rate in units of 1/(N+1); the buffer blend is K times it.
     // N and the rate belong to the pixel (all K buffers); a pixel never seen before starts at
     // rate 1, N = 1 (§4.2.1).
-    int8 seen = n_prev > 0.0f;
-    float8 rate = max8(1.0f / (n_prev + 1.0f), alpha_tau_b8(r_alpha_slice, n_v, vx.v, vy.v));
+    intL seen = n_prev > 0.0f;
+    floatL rate = maxL(1.0f / (n_prev + 1.0f), alpha_tau_b(r_alpha_slice, n_v, vx.v, vy.v));
 #ifdef DYNAMIC
-    float8 e = abs8(eps.v);
-    float8 a_eps = e > tau_e ? 1.0f - tau_e / e : (float8)(0.0f);  // eq. 27
-    rate = max8(rate, a_eps);
+    floatL e = absL(eps.v);
+    floatL a_eps = e > tau_e ? 1.0f - tau_e / e : (floatL)(0.0f);  // eq. 27
+    rate = maxL(rate, a_eps);
 #endif
-    rate = seen ? min8(rate, (float8)(1.0f)) : (float8)(1.0f);
+    rate = seen ? minL(rate, (floatL)(1.0f)) : (floatL)(1.0f);
     // With no history weight at the quadrant center (e.g. in frames 1-3 the buffers already
     // written sit on the zero edge of the r = 0.5 tent), b_i(t) takes the sample alone, but the
     // pixel's N still counts it (eq. 8 below).
-    float8 alpha = btw.v > 0.0f ? min8((float8)(1.0f), (float)K * rate) : (float8)(1.0f);
+    floatL alpha = btw.v > 0.0f ? minL((floatL)(1.0f), (float)K * rate) : (floatL)(1.0f);
 
     // Step 2 (eq. 12): update b_i(t) in place, depth at the quadrant center of frame t.
-    float8 one_a = 1.0f - alpha;
-    U8 h0, h1;
+    floatL one_a = 1.0f - alpha;
+    UL h0, h1;
 #ifndef RELIGHT  // (relit: plane i blends the sample's albedo instead, below)
-    h0.v = float_to_half8(alpha * sr.v + one_a * btr.v) | (float_to_half8(alpha * sg.v + one_a * btg.v) << 16);
-    h1.v = float_to_half8(alpha * sb.v + one_a * btb.v) | (float_to_half8(dq.v) << 16);
+    h0.v = float_to_halfL(alpha * sr.v + one_a * btr.v) | (float_to_halfL(alpha * sg.v + one_a * btg.v) << 16);
+    h1.v = float_to_halfL(alpha * sb.v + one_a * btb.v) | (float_to_halfL(dq.v) << 16);
 #endif
     __global uint2* plane_i = (__global uint2*)(rw_buffers + (size_t)i_t * npx * 4);
 #ifdef RELIGHT
     // The static layer (eq. 12 on the sample's albedo, bumped normal and ks): plane i holds the
     // albedo where the colour would be, plane K + i the normal and ks; s_t itself (lit) still
     // enters the output below.
-    F8 a0, a1, a2, m0, m1, m2, m3, c0, c1, c2, c3;
+    FL a0, a1, a2, m0, m1, m2, m3, c0, c1, c2, c3;
 #pragma unroll
-    for (int j = 0; j < NL; ++j) {
+    for (int j = 0; j < LANES; ++j) {
         int p = row + fm_imin(xb + j, width - 1);
 #ifdef NATIVE
         float4 sa = r_sample_static[2 * p], sn = (float4)(0.0f), b2 = (float4)(0.0f);
@@ -183,11 +161,11 @@ __kernel void update(__global const float4* r_sample,
         m0.s[j] = sn.x; m1.s[j] = sn.y; m2.s[j] = sn.z; m3.s[j] = sn.w;
         c0.s[j] = b2.x; c1.s[j] = b2.y; c2.s[j] = b2.z; c3.s[j] = b2.w;
     }
-    h0.v = float_to_half8(alpha * a0.v + one_a * btr.v) | (float_to_half8(alpha * a1.v + one_a * btg.v) << 16);
-    h1.v = float_to_half8(alpha * a2.v + one_a * btb.v) | (float_to_half8(dq.v) << 16);
+    h0.v = float_to_halfL(alpha * a0.v + one_a * btr.v) | (float_to_halfL(alpha * a1.v + one_a * btg.v) << 16);
+    h1.v = float_to_halfL(alpha * a2.v + one_a * btb.v) | (float_to_halfL(dq.v) << 16);
 #ifndef NATIVE  // NATIVE (shading = native): the albedo plane alone
-    U8 g0, g1;
-    nrm_pack8(alpha * m0.v + one_a * c0.v, alpha * m1.v + one_a * c1.v, alpha * m2.v + one_a * c2.v,
+    UL g0, g1;
+    nrm_pack(alpha * m0.v + one_a * c0.v, alpha * m1.v + one_a * c1.v, alpha * m2.v + one_a * c2.v,
               alpha * m3.v + one_a * c3.v, &g0.v, &g1.v);
     __global uint* plane_i2 = (__global uint*)(rw_buffers + (size_t)K * npx * 4) + (size_t)i_t * npx;
     __global ushort* plane_i3 = (__global ushort*)(rw_buffers + (size_t)K * npx * 6) + (size_t)i_t * npx;
@@ -195,16 +173,17 @@ __kernel void update(__global const float4* r_sample,
 #endif
 
     // Step 3 (eq. 20) with the adaptive samples standing in for the buffers that failed (§5.3).
-    int8 f = fl.v;
-    int8 n_fail = (f & 1) + ((f >> 1) & 1) + ((f >> 2) & 1) + ((f >> 3) & 1);
-    int8 n_ok = K - n_fail;
-    float8 w_extra = (n_ok > 0 && ftw.v > 0.0f) ? ftw.v / convert_float8(n_ok) : (float8)(1.0f);
-    F8 accr = ftr, accg = ftg, accb = ftb, wsum = ftw;
+    intL f = fl.v;
+    intL n_fail = (f & 1) + ((f >> 1) & 1) + ((f >> 2) & 1) + ((f >> 3) & 1);
+    intL n_ok = K - n_fail;
+    floatL w_extra = (n_ok > 0 && ftw.v > 0.0f) ? ftw.v / convert_floatL(n_ok) : (floatL)(1.0f);
+    FL accr = ftr, accg = ftg, accb = ftb, wsum = ftw;
     if (any_extra) {
-        F8 we;
+        FL we;
         we.v = w_extra;
-        for (int j = 0; j < nvalid; ++j) {
-            if (base.s[j] < 0) continue;
+#pragma unroll
+        for (int j = 0; j < LANES; ++j) {
+            if (j >= nvalid || base.s[j] < 0) continue;
             int p = row + xb + j, m = 0;
             for (int k = 0; k < K; ++k) {
                 if (!(fl.s[j] & (1 << k))) continue;
@@ -227,24 +206,26 @@ __kernel void update(__global const float4* r_sample,
             }
         }
     }
-    int8 have = wsum.v > 0.0f;
-    float8 iw = have ? 1.0f / wsum.v : (float8)(0.0f);
-    float8 ak = alpha / (float)K, one_ak = 1.0f - ak;
-    F8 cr, cg, cb;
+    intL have = wsum.v > 0.0f;
+    floatL iw = have ? 1.0f / wsum.v : (floatL)(0.0f);
+    floatL ak = alpha / (float)K, one_ak = 1.0f - ak;
+    FL cr, cg, cb;
     cr.v = have ? ak * sr.v + one_ak * (accr.v * iw) : sr.v;
     cg.v = have ? ak * sg.v + one_ak * (accg.v * iw) : sg.v;
     cb.v = have ? ak * sb.v + one_ak * (accb.v * iw) : sb.v;
 
     // Step 4 (eq. 8): N_t = (a^2 + (1 - a)^2 / N_{t-1})^-1 with the per-pixel rate a.
-    float8 one_r = 1.0f - rate;
-    float8 n_safe = seen ? n_prev : (float8)(1.0f);
-    float8 n_next = (rate < 1.0f && seen) ? 1.0f / (rate * rate + one_r * one_r / n_safe) : (float8)(1.0f);
-    F8 nn, al;
-    nn.v = clamp8(min8(n_next, (float8)(1e6f)) + 0x1p23f - 0x1p23f, 1.0f, 255.0f);
+    floatL one_r = 1.0f - rate;
+    floatL n_safe = seen ? n_prev : (floatL)(1.0f);
+    floatL n_next = (rate < 1.0f && seen) ? 1.0f / (rate * rate + one_r * one_r / n_safe) : (floatL)(1.0f);
+    FL nn, al;
+    nn.v = clampL(minL(n_next, (floatL)(1e6f)) + 0x1p23f - 0x1p23f, 1.0f, 255.0f);
     al.v = alpha;
-    I8 ev;
-    ev.v = 1 + (base.v >= 0 ? n_fail : (int8)(0));
-    for (int j = 0; j < nvalid; ++j) {
+    IL ev;
+    ev.v = 1 + (base.v >= 0 ? n_fail : (intL)(0));
+#pragma unroll
+    for (int j = 0; j < LANES; ++j) {
+        if (j >= nvalid) continue;
         int p = row + xb + j;
         plane_i[p] = (uint2)(h0.s[j], h1.s[j]);
 #if defined(RELIGHT) && !defined(NATIVE)

@@ -79,20 +79,50 @@ inline int depth_matches(float depth_expected, float depth_stored, float rel_tol
 // parameter, d: ray direction, dd/dx = R^T K^-1 e_x); dP is carried to fr_prev by the object's
 // motion and projected with the derivative of the pinhole projection.
 
+// Eq. 15 for a camera-space point (X, Y, Z), iz = 1/Z, moving by the camera-space tangents
+// (dxx, dxy, dxz) per unit screen x and (dyx, dyy, dyz) per unit screen y: the pinhole projection
+// f X/Z + c has the derivative f/Z (dX - X/Z dZ). One formula for every lane type: float here,
+// float4 (the four buffers) and float8 (eight pixels) in gather.cl.
+#define PROJECTION_DERIVATIVE(f, iz, X, dX, dZ) ((f) * (iz) * ((dX) - (X) * (iz) * (dZ)))
+#define JACOBIAN(fx, fy, iz, X, Y, dxx, dxy, dxz, dyx, dyy, dyz, j00, j01, j10, j11) \
+    do {                                                                          \
+        (j00) = PROJECTION_DERIVATIVE(fx, iz, X, dxx, dxz);                      \
+        (j10) = PROJECTION_DERIVATIVE(fy, iz, Y, dxy, dxz);                      \
+        (j01) = PROJECTION_DERIVATIVE(fx, iz, X, dyx, dyz);                      \
+        (j11) = PROJECTION_DERIVATIVE(fy, iz, Y, dyy, dyz);                      \
+    } while (0)
+
+// The surface's world-space tangents per unit screen x and y, the one form every pass uses: the
+// ray d through the pixel meets the tangent plane (unit world normal nw, rel = hit - eye) at
+// u = nw.rel / nw.d, and dP/dx = u (dd/dx - d (nw.dd/dx) / (nw.d)) with dd/dx = R^T K^-1 e_x
+// (ddx, ddy: float3 per frame). A grazing ray keeps its sign, |nw.d| >= 1e-6 (the footprint is
+// clamped later). T is float or float8; nw, d, rel, dpx, dpy anything with .x .y .z of T (float3,
+// gather.cl's V8); DOT their dot product (gather keeps its own rounding: no built-in calls).
+#define SURFACE_TANGENTS(T, DOT, nw, d, rel, ddx, ddy, dpx, dpy)                                       \
+    do {                                                                                              \
+        T den_ = DOT(nw, d);                                                                          \
+        den_ = (den_ < 0.0f ? -den_ : den_) < 1e-6f ? (den_ < 0.0f ? (T)(-1e-6f) : (T)(1e-6f)) : den_; \
+        T u_ = DOT(nw, rel) / den_;                                                                   \
+        T sx_ = DOT(nw, ddx) / den_, sy_ = DOT(nw, ddy) / den_;                                       \
+        (dpx).x = u_ * ((ddx).x - (d).x * sx_);                                                      \
+        (dpx).y = u_ * ((ddx).y - (d).y * sx_);                                                      \
+        (dpx).z = u_ * ((ddx).z - (d).z * sx_);                                                      \
+        (dpy).x = u_ * ((ddy).x - (d).x * sy_);                                                      \
+        (dpy).y = u_ * ((ddy).y - (d).y * sy_);                                                      \
+        (dpy).z = u_ * ((ddy).z - (d).z * sy_);                                                      \
+    } while (0)
+
 // Object-space surface tangents per unit screen x and per unit screen y at frame fr_now.
 inline void surface_tangents(__global const float4* fr_now, int o, float3 p_obj, float3 n_obj,
                              float2 px_now, float3* t_x, float3* t_y) {
     float3 pw = obj_to_world(fr_now, o, p_obj);
     float3 nw = normal_to_world(fr_now, o, n_obj);
     float3 d = ray_dir(fr_now, px_now);
-    float denom = dot(nw, d);
-    // A grazing ray: keep the sign, bound the magnitude (the footprint is clamped later).
-    if (fm_abs(denom) < 1e-6f) denom = denom < 0.0f ? -1e-6f : 1e-6f;
-    float u = dot(nw, pw - fr_now[FR_EYE].xyz) / denom;
     float4 k = fr_now[FR_INTR];
+    float3 rel = pw - fr_now[FR_EYE].xyz;
     float3 ddx = fr_now[FR_CAM + 0].xyz / k.x, ddy = fr_now[FR_CAM + 1].xyz / k.y;
-    float3 dpx = u * (ddx - d * (dot(nw, ddx) / denom));
-    float3 dpy = u * (ddy - d * (dot(nw, ddy) / denom));
+    float3 dpx, dpy;
+    SURFACE_TANGENTS(float, dot, nw, d, rel, ddx, ddy, dpx, dpy);
     __global const float4* inv = fr_now + FR_OBJ + FR_OBJ_STRIDE * o + 3;
     *t_x = linear3(inv, dpx);
     *t_y = linear3(inv, dpy);
@@ -106,9 +136,9 @@ inline float4 jacobian_in(__global const float4* fr_prev, int o, float3 p_obj, f
     float3 cy = linear3(fr_prev + FR_CAM, linear3(model, t_y));
     float4 k = fr_prev[FR_INTR];
     float iz = (fm_abs(pc.z) > 1e-20f) ? 1.0f / pc.z : 0.0f;
-    float2 jx = (float2)(k.x * iz * (cx.x - pc.x * iz * cx.z), k.y * iz * (cx.y - pc.y * iz * cx.z));
-    float2 jy = (float2)(k.x * iz * (cy.x - pc.x * iz * cy.z), k.y * iz * (cy.y - pc.y * iz * cy.z));
-    return (float4)(jx.x, jy.x, jx.y, jy.y);
+    float j00, j01, j10, j11;
+    JACOBIAN(k.x, k.y, iz, pc.x, pc.y, cx.x, cx.y, cx.z, cy.x, cy.y, cy.z, j00, j01, j10, j11);
+    return (float4)(j00, j01, j10, j11);
 }
 
 inline float4 reproject_jacobian(__global const float4* fr_now, __global const float4* fr_prev,

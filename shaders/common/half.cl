@@ -37,4 +37,10 @@ FM_INLINE uint8 float_to_half8(float8 f) {
     return h | sign;
 }
 
+#if defined(LANES) && LANES == 8
+#define float_to_halfL float_to_half8
+#elif defined(LANES)
+#define float_to_halfL float_to_half
+#endif
+
 #endif

@@ -13,6 +13,8 @@
 //   vloadL(i, p)          LANES consecutive values p[i*LANES ..]
 //   vstoreL(v, i, p)
 //   convert_floatL/intL/uintL, as_uintL/intL
+//   FL IL UL              the lanes of a floatL/intL/uintL one by one (.v, .s[l])
+//   minL maxL absL clampL floorL iminL   inline forms of the built-ins
 //   LN(name)              name (LANES 1) or name##_x8: the materials' lane form
 
 #ifndef LANES_CL
@@ -34,6 +36,7 @@ typedef ulong8 ulongL;
 #define convert_intL convert_int8
 #define convert_uintL convert_uint8
 #define convert_ulongL convert_ulong8
+#define convert_intL_rtz convert_int8_rtz
 #define as_uintL as_uint8
 #define as_intL as_int8
 #define LN(name) name##_x8
@@ -49,12 +52,30 @@ typedef ulong ulongL;
 #define convert_intL(x) ((int)(x))
 #define convert_uintL(x) ((uint)(x))
 #define convert_ulongL(x) ((ulong)(x))
+#define convert_intL_rtz(x) ((int)(x))
 #define as_uintL as_uint
 #define as_intL as_int
 #define LN(name) name
 #else
 #error "LANES must be 1 or 8"
 #endif
+
+// {{{ the lanes one by one, and inline forms of the built-ins (a built-in is a library call on PoCL)
+
+// Index .s only with compile-time indices (an unrolled loop over LANES), or the lanes live in memory.
+typedef union { floatL v; float s[LANES]; } FL;
+typedef union { intL v; int s[LANES]; } IL;
+typedef union { uintL v; uint s[LANES]; } UL;
+
+#define LANE_INLINE inline __attribute__((always_inline))
+LANE_INLINE floatL minL(floatL a, floatL b) { return a < b ? a : b; }
+LANE_INLINE floatL maxL(floatL a, floatL b) { return a > b ? a : b; }
+LANE_INLINE floatL absL(floatL x) { return x < 0.0f ? -x : x; }
+LANE_INLINE floatL clampL(floatL x, float lo, float hi) { return minL(maxL(x, (floatL)(lo)), (floatL)(hi)); }
+LANE_INLINE floatL floorL(floatL x) { floatL t = convert_floatL(convert_intL_rtz(x)); return t > x ? t - 1.0f : t; }
+LANE_INLINE intL iminL(intL a, int b) { return a < b ? a : (intL)(b); }
+
+// }}}
 
 // {{{ φ_k: the four quadrant offsets (SPEC §11)
 

@@ -188,7 +188,7 @@ def unpack_extra(packed: np.ndarray, fail: np.ndarray, channels: int = 4) -> np.
 # }}}
 
 
-# {{{ the relit buffers' packed normal + ks planes (gather.cl NRM_PLANES, update.cl nrm_pack8)
+# {{{ the relit buffers' packed normal + ks planes (gather.cl NRM_PLANES, update.cl nrm_pack)
 
 NRM_SCALE = np.array([2047.0, 2047.0, 2047.0, 4095.0], np.float32)
 NRM_BIAS = np.array([2048.0, 2048.0, 2048.0, 0.0], np.float32)

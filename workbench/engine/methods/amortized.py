@@ -251,9 +251,10 @@ class AmortizedSupersampling(Method):
             Pass(g, "amortized/residual.cl", "residual")((w, h), r_e_min=self.e_min, width=w, height=h,
                                                         rw_eps_hat=self.eps_hat)
         sl, n_v = self.alpha_slice()
-        # Steps 4-5: α from α_τb and α_τε (eq. 26-27), the buffer update (eq. 12) and the output (eq. 20).
+        # Steps 4-5: α from α_τb and α_τε (eq. 26-27), the buffer update (eq. 12) and the output (eq. 20),
+        # LANES pixels per work-item (update.cl is written once in lane types).
         update = Pass(g, "amortized/update.cl", "update", defines)
-        update((-(-w // 8), h), r_sample=sample, r_b_tilde=self.b_tilde, r_f_tilde=self.f_tilde, r_fail=self.fail,
+        update((-(-w // g.lanes), h), r_sample=sample, r_b_tilde=self.b_tilde, r_f_tilde=self.f_tilde, r_fail=self.fail,
                r_aux=self.aux, r_extra=extra, r_extra_base=extra_base, r_alpha_slice=sl, n_v=n_v,
                r_eps_hat=self.eps_hat, tau_e=self.params["tau_e"], width=w, height=h, i_t=i, has_buffer=has_buffer,
                rw_buffers=self.buffers, rw_n_next=n_next, rw_color=self.color, rw_alpha=self.alpha,
@@ -263,7 +264,7 @@ class AmortizedSupersampling(Method):
         self.surface = surf_s  # the frame's sample surface (what "resolve" read; kept for tests and tools)
         if self.resolve:
             resolve = Pass(g, "amortized/resolve.cl", "resolve", defines)  # the edge history (beyond the paper)
-            resolve((-(-w // 8), h), r_color=self.color, r_fail=self.fail, r_p_sample=surf_s.p_obj,
+            resolve((-(-w // g.lanes), h), r_color=self.color, r_fail=self.fail, r_p_sample=surf_s.p_obj,
                     r_n_sample=surf_s.n_obj, r_frame_now=frames, r_frame_prev=r.frame(self.last_t if have else t),
                     r_history=self.history[0], width=w, height=h, have_history=have, beta=self.params["beta"],
                     depth_tol=self.params["depth_tol"], rw_history=self.history[1], rw_color_out=self.resolved)
