@@ -70,7 +70,8 @@ def stability_chart_png(result: RunResult) -> bytes:
         ax.set_xlabel("frame")
         ax.set_ylabel(label, fontsize=8)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:  # no region curve on frames without ground truth
+            ax.legend(fontsize=7)
     fig.suptitle(f"{s.scene.name}: stability per frame")
     fig.tight_layout()
     data = png_bytes(fig)
