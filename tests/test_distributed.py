@@ -157,7 +157,9 @@ def test_scheduler_from_environment(monkeypatch):
     monkeypatch.setenv(distributed.ENV_SCHEDULER, "tcp://127.0.0.1:1")
     with pytest.raises(WorkbenchError, match="cannot reach"):
         distributed.client_for(None, timeout=1)
-    assert time.monotonic() - t0 < 10
+    # Fails fast, not after distributed's default timeouts; not a timing bar: on a loaded machine
+    # the client's IO loop alone may take its full 10 s to start.
+    assert time.monotonic() - t0 < 30
 
 
 def test_worker_killed_mid_run(cluster, cache, gpu):

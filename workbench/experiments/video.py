@@ -26,6 +26,7 @@ interrupt leaves no file behind.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import tempfile
@@ -314,7 +315,7 @@ def write_video(source: RecordingFrames | SessionFrames, layout: Layout, frames:
     W, H = layout.size
     font = _label_font()
     eval_row = "eval" in layout.rows
-    old_term = _term_raises()  # before the temp file exists: once it does, a SIGTERM removes it
+    term = _Term.install()  # before the temp file exists: once it does, a SIGTERM removes it
     writer, tmp = None, None
     try:
         fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=".tmp.mp4")
@@ -324,44 +325,83 @@ def write_video(source: RecordingFrames | SessionFrames, layout: Layout, frames:
                                              output_params=["-crf", str(crf), "-preset", "medium",
                                                             "-movflags", "+faststart"],
                                              ffmpeg_log_level="error")
-        writer.send(None)
+        with _held(term):  # starts ffmpeg
+            writer.send(None)
         for t in tqdm(frames, desc="video", unit="frame", disable=not progress, file=sys.stderr):
             images, gt = source.frame(layout.methods, t, eval_row)
-            writer.send(np.ascontiguousarray(compose(layout, t, images, gt, font)).tobytes())
-        writer.close()
+            data = np.ascontiguousarray(compose(layout, t, images, gt, font)).tobytes()
+            with _held(term):
+                writer.send(data)
+        with _held(term):
+            writer.close()
         writer = None
         os.chmod(tmp, file_mode())  # the mode open() gives
         os.replace(tmp, out)
     except BaseException:
+        if term is not None:
+            term.hold = True  # the clean-up runs to its end (a second SIGTERM changes nothing)
         if writer is not None:
             try:
-                writer.close()
+                writer.close()  # ffmpeg gets EOF and is waited for: it cannot write the file after this
             except Exception:  # noqa: BLE001 (ffmpeg already gone: the temp file goes anyway)
                 pass
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
         raise
     finally:
-        if old_term is not None:
-            import signal
-
-            signal.signal(signal.SIGTERM, old_term)
+        if term is not None:
+            term.restore()
     return out
 
 
-def _term_raises() -> Any:
-    """SIGTERM (a killed export, e.g. the GUI closing) raises SystemExit here, so the temp file is
-    removed like on any other failure; returns the handler to restore (None off the main thread)."""
-    import signal
-    import threading
+class _Term:
+    """SIGTERM (a killed export, e.g. the GUI closing) raises SystemExit, so the temp file is
+    removed like on any other failure. Inside the encoder's own calls (starting ffmpeg, a frame,
+    closing) it is held until the call returns: interrupted there, imageio-ffmpeg would leave an
+    ffmpeg process behind that could still create the file after it was removed."""
 
-    if threading.current_thread() is not threading.main_thread():
-        return None
+    def __init__(self) -> None:
+        self.hold = False
+        self.pending: int | None = None
+        self.old: Any = None
 
-    def stop(signum, _frame):
-        raise SystemExit(128 + signum)
+    @classmethod
+    def install(cls) -> _Term | None:
+        """The handler, on the main thread (None elsewhere: signals go to the main thread only)."""
+        import signal
+        import threading
 
-    return signal.signal(signal.SIGTERM, stop)
+        if threading.current_thread() is not threading.main_thread():
+            return None
+        term = cls()
+        term.old = signal.signal(signal.SIGTERM, term.handle)
+        return term
+
+    def handle(self, signum: int, _frame: Any) -> None:
+        if self.hold:
+            self.pending = signum
+        else:
+            raise SystemExit(128 + signum)
+
+    def restore(self) -> None:
+        import signal
+
+        signal.signal(signal.SIGTERM, self.old)
+
+
+@contextlib.contextmanager
+def _held(term: _Term | None):
+    """SIGTERM held for the block, then acted on."""
+    if term is None:
+        yield
+        return
+    term.hold = True
+    try:
+        yield
+    finally:
+        term.hold = False
+    if term.pending is not None:
+        raise SystemExit(128 + term.pending)
 
 
 def make_video(target: str, out: str, methods: str | None = None, frames: int | None = None, size: str | None = None,

@@ -64,8 +64,10 @@ def client_for(scheduler: str | None, timeout: float = CONNECT_TIMEOUT_S):
         return local_client()
     try:
         client = Client(scheduler, timeout=timeout, set_as_default=False)
-    except (OSError, ValueError, TypeError) as exc:
-        raise WorkbenchError(f"cannot reach the Dask scheduler '{scheduler}': {exc}", field=where) from None
+    except Exception as exc:  # no answer (OSError, TimeoutError), a bad address, or distributed's own assert
+        # when its IO-loop thread does not start within 10 s (a loaded machine): one line either way
+        why = str(exc).strip() or f"{type(exc).__name__} while starting the client"
+        raise WorkbenchError(f"cannot reach the Dask scheduler '{scheduler}': {why}", field=where) from None
     check_workers(client, where)
     return client
 
