@@ -56,35 +56,8 @@ inline float4 hist_texel(__global const half* buf, int width, int height, int x,
     return (float4)((float)(u & 0x7ffu) * (1.0f / 2047.0f), (float)((u >> 11) & 0x7ffu) * (1.0f / 2047.0f),
                     (float)(u >> 22) * (1.0f / 1023.0f), vload_half(2 * width * height + p, buf));
 }
-// fetch.cl's history_row / history_catmull_rom on the packed history (the same taps and weights).
-inline float3 packed_row(__global const half* buf, int width, int height, int x, int y, float4 wx,
-                         float* depth_x0, float* depth_x1) {
-    float4 a = hist_texel(buf, width, height, x - 1, y), b = hist_texel(buf, width, height, x, y);
-    float4 c = hist_texel(buf, width, height, x + 1, y), d = hist_texel(buf, width, height, x + 2, y);
-    *depth_x0 = b.w;
-    *depth_x1 = c.w;
-    return wx.x * a.xyz + wx.y * b.xyz + wx.z * c.xyz + wx.w * d.xyz;
-}
-inline float3 packed_catmull_rom(__global const half* buf, int width, int height, float2 u, float* depth,
-                                 float* min_depth) {
-    float qx = fm_floor(u.x), qy = fm_floor(u.y);
-    float fx = u.x - qx, fy = u.y - qy;
-    int x = (int)qx, y = (int)qy;
-    float4 wx = catmull_rom_weights(fx), wy = catmull_rom_weights(fy);
-    float d00, d10, d01, d11, outer0, outer1;
-    float3 rgb = wy.x * packed_row(buf, width, height, x, y - 1, wx, &outer0, &outer1);
-    rgb += wy.y * packed_row(buf, width, height, x, y, wx, &d00, &d10);
-    rgb += wy.z * packed_row(buf, width, height, x, y + 1, wx, &d01, &d11);
-    rgb += wy.w * packed_row(buf, width, height, x, y + 2, wx, &outer0, &outer1);
-    float top = d00 + (d10 - d00) * fx, bottom = d01 + (d11 - d01) * fx;
-    *depth = top + (bottom - top) * fy;
-    float md = d00;  // (1 - fx)(1 - fy) > 0 always
-    if (fx > 0.0f) md = fm_min(md, d10);
-    if (fy > 0.0f) md = fm_min(md, d01);
-    if (fx > 0.0f && fy > 0.0f) md = fm_min(md, d11);
-    *min_depth = md;
-    return rgb;
-}
+// fetch.cl's Catmull-Rom on the packed history (the same taps and weights).
+DEFINE_CATMULL_ROM(packed_catmull_rom, hist_texel)
 
 inline float3 load_rgb(__global const float* c, int p) { return (float3)(c[3 * p], c[3 * p + 1], c[3 * p + 2]); }
 

@@ -48,41 +48,46 @@ inline float4 catmull_rom_weights(float f) {
                     -0.5f * f2 + 0.5f * f3);
 }
 
-// One row of 4 taps x-1 .. x+2 at row y, weighted by wx; the inner two taps' depths for the depth test.
-inline float3 history_row(__global const half* buf, int width, int height, int x, int y, float4 wx,
-                          float* depth_x0, float* depth_x1) {
-    float4 a = texel_half4(buf, width, height, x - 1, y), b = texel_half4(buf, width, height, x, y);
-    float4 c = texel_half4(buf, width, height, x + 1, y), d = texel_half4(buf, width, height, x + 2, y);
-    *depth_x0 = b.w;
-    *depth_x1 = c.w;
-    return wx.x * a.xyz + wx.y * b.xyz + wx.z * c.xyz + wx.w * d.xyz;
-}
-
-// Catmull-Rom rgb of the history at texel-space u (the 16 taps q + (i, j), i, j in -1..2, around
+// Catmull-Rom rgb of a history at texel-space u (the 16 taps q + (i, j), i, j in -1..2, around
 // q = floor(u), clamped to the edge). The depth test reads the inner 2×2 of the same taps with
 // bilinear weights, as jittered reprojection does: Catmull-Rom would ring across depth edges.
 // 0 marks a texel never written or background; only texels with bilinear weight count.
 // (Rows of named taps, not arrays: private arrays measured ~20 % slower on PoCL.)
-inline float3 history_catmull_rom(__global const half* buf, int width, int height, float2 u, float* depth,
-                                  float* min_depth) {
-    float qx = fm_floor(u.x), qy = fm_floor(u.y);
-    float fx = u.x - qx, fy = u.y - qy;
-    int x = (int)qx, y = (int)qy;
-    float4 wx = catmull_rom_weights(fx), wy = catmull_rom_weights(fy);
-    float d00, d10, d01, d11, outer0, outer1;
-    float3 rgb = wy.x * history_row(buf, width, height, x, y - 1, wx, &outer0, &outer1);
-    rgb += wy.y * history_row(buf, width, height, x, y, wx, &d00, &d10);
-    rgb += wy.z * history_row(buf, width, height, x, y + 1, wx, &d01, &d11);
-    rgb += wy.w * history_row(buf, width, height, x, y + 2, wx, &outer0, &outer1);
-    float top = d00 + (d10 - d00) * fx, bottom = d01 + (d11 - d01) * fx;
-    *depth = top + (bottom - top) * fy;
-    float md = d00;  // (1 - fx)(1 - fy) > 0 always
-    if (fx > 0.0f) md = fm_min(md, d10);
-    if (fy > 0.0f) md = fm_min(md, d01);
-    if (fx > 0.0f && fy > 0.0f) md = fm_min(md, d11);
-    *min_depth = md;
-    return rgb;
-}
+// A template over the history's storage: DEFINE_CATMULL_ROM(name, texel) defines
+// name(buf, width, height, u, &depth, &min_depth) on texels read by texel(buf, width, height, x, y)
+// (float4: rgb, depth; clamped to the edge): TAA's half4 history here, the edge history's packed
+// one in amortized/resolve.cl.
+#define DEFINE_CATMULL_ROM(name, texel)                                                              \
+    inline float3 name##_row(__global const half* buf, int width, int height, int x, int y, float4 wx, \
+                             float* depth_x0, float* depth_x1) {                                     \
+        float4 a = texel(buf, width, height, x - 1, y), b = texel(buf, width, height, x, y);        \
+        float4 c = texel(buf, width, height, x + 1, y), d = texel(buf, width, height, x + 2, y);    \
+        *depth_x0 = b.w;                                                                             \
+        *depth_x1 = c.w;                                                                             \
+        return wx.x * a.xyz + wx.y * b.xyz + wx.z * c.xyz + wx.w * d.xyz;                           \
+    }                                                                                                \
+    inline float3 name(__global const half* buf, int width, int height, float2 u, float* depth,     \
+                       float* min_depth) {                                                           \
+        float qx = fm_floor(u.x), qy = fm_floor(u.y);                                                \
+        float fx = u.x - qx, fy = u.y - qy;                                                          \
+        int x = (int)qx, y = (int)qy;                                                                \
+        float4 wx = catmull_rom_weights(fx), wy = catmull_rom_weights(fy);                           \
+        float d00, d10, d01, d11, outer0, outer1;                                                    \
+        float3 rgb = wy.x * name##_row(buf, width, height, x, y - 1, wx, &outer0, &outer1);          \
+        rgb += wy.y * name##_row(buf, width, height, x, y, wx, &d00, &d10);                          \
+        rgb += wy.z * name##_row(buf, width, height, x, y + 1, wx, &d01, &d11);                      \
+        rgb += wy.w * name##_row(buf, width, height, x, y + 2, wx, &outer0, &outer1);                \
+        float top = d00 + (d10 - d00) * fx, bottom = d01 + (d11 - d01) * fx;                        \
+        *depth = top + (bottom - top) * fy;                                                          \
+        float md = d00; /* (1 - fx)(1 - fy) > 0 always */                                            \
+        if (fx > 0.0f) md = fm_min(md, d10);                                                         \
+        if (fy > 0.0f) md = fm_min(md, d01);                                                         \
+        if (fx > 0.0f && fy > 0.0f) md = fm_min(md, d11);                                            \
+        *min_depth = md;                                                                             \
+        return rgb;                                                                                  \
+    }
+
+DEFINE_CATMULL_ROM(history_catmull_rom, texel_half4)
 
 // }}}
 
