@@ -2,8 +2,11 @@
 // subpixel buffers fail to reproject, where amortized supersampling has only the frame's own 1-5
 // samples (§5.3) and silhouettes would flicker like 2×2 supersampling (the paper's §8: "extending
 // our algorithm to allow supersampling geometry silhouettes"). A history of the method's output,
-// clipped to the 3×3 neighbourhood of this frame's outputs as TAA does (Karis 2014), is blended
-// in there; elsewhere the output is left as it is and only written to the history.
+// clipped to the 3×3 neighbourhood of this frame's outputs as TAA does (Karis 2014; Salvi 2016's
+// variance box, within the min/max box), is blended in there; elsewhere the output is left as it is
+// and only written to the history. The history follows the front-most surface of the 3×3 samples
+// (Karis's velocity dilation): a silhouette moves with its occluder, not with the surface that
+// happens to lie under this pixel's sample.
 //
 // reads  r_color     float   f_t (eq. 20), packed rgb (pass "update")
 //        r_fail      uchar   bit k: buffer k failed step 3 (pass "gather")
@@ -33,7 +36,18 @@ inline float3 center_in_prev(__global const float4* fr_now, __global const float
     return (float3)(s_prev.xy + (xc - s_now.xy), s_prev.z);
 }
 
-#define MOTION_FADE 0.5f  // per px of motion since t-1
+// Per px of motion since t-1: a history that moved 10 px or more is not used (fast occluders,
+// the sliding crate); slower edges rely on the variance clip. 0.5 (a 2 px cut-off) dropped the
+// history of every silhouette under a panning or orbiting camera.
+#define MOTION_FADE 0.1f
+#define GAMMA 1.0f       // variance box half-width in standard deviations (as pass "taa_update")
+#define CLIP_EPS 1e-6f   // added to the box half-width: a flat neighbourhood clips onto its mean
+
+inline float3 rgb_to_ycocg(float3 c) {
+    return (float3)(0.25f * c.x + 0.5f * c.y + 0.25f * c.z, 0.5f * c.x - 0.5f * c.z,
+                    -0.25f * c.x + 0.5f * c.y - 0.25f * c.z);
+}
+inline float3 ycocg_to_rgb(float3 c) { return (float3)(c.x + c.y - c.z, c.x + c.z, c.x - c.y - c.z); }
 
 // The packed history (6 B/px): rgb as unorm 11/11/10 in a uint (a step of 1/2047, under an 8-bit
 // display step; blended with weight 1 - beta, so no value sticks), depth as a half after the n words.
@@ -92,9 +106,20 @@ inline float3 resolve_px(__global const float* r_color, __global const float4* r
                          __global const float4* r_n_sample, __global const float4* r_frame_now,
                          __global const float4* r_frame_prev, __global const half* r_history, int width,
                          int height, float beta, float depth_tol, int x, int y, float3 f, float4 P) {
-    int o = (int)P.w;
     float3 out = f;
     float2 xc = (float2)(x + 0.5f, y + 0.5f);
+    // The front-most sample of the 3×3 (the first of the nearest, this pixel first, then row by row).
+    float dfront = P.w >= 0.0f ? r_n_sample[y * width + x].w : DEPTH_MAX;
+    for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) {
+            int q = clamp(y + dy, 0, height - 1) * width + clamp(x + dx, 0, width - 1);
+            float4 Pq = r_p_sample[q];
+            if (Pq.w >= 0.0f && r_n_sample[q].w < dfront) {
+                dfront = r_n_sample[q].w;
+                P = Pq;
+            }
+        }
+    int o = (int)P.w;
     float3 sp;
     if (o >= 0) {
         sp = center_in_prev(r_frame_now, r_frame_prev, o, P.xyz, xc);
@@ -118,19 +143,29 @@ inline float3 resolve_px(__global const float* r_color, __global const float4* r
                 dhi = fmax(dhi, dq);
             }
         if (md > 0.0f && dh >= dlo * (1.0f - depth_tol) && dh <= dhi * (1.0f + depth_tol)) {
-            // Clip the history to the 3×3 box of this frame's outputs (the edge's two sides);
-            // a disoccluded or changed history falls outside it (Karis 2014).
-            float3 lo = f, hi = f;
+            // Clip the history toward the mean of this frame's 3×3 outputs until it is within
+            // GAMMA standard deviations (YCoCg, Salvi 2016), then to their min/max box (the edge's
+            // two sides): a disoccluded or changed history falls outside (Karis 2014). The min/max
+            // box alone is as wide as the edge's contrast and let stale histories through.
+            float3 lo = f, hi = f, c[9], m = (float3)(0.0f);
             for (int dy = -1; dy <= 1; ++dy)
                 for (int dx = -1; dx <= 1; ++dx) {
                     int xx = clamp(x + dx, 0, width - 1), yy = clamp(y + dy, 0, height - 1);
-                    float3 c = load_rgb(r_color, yy * width + xx);
-                    lo = fmin(lo, c);
-                    hi = fmax(hi, c);
+                    float3 cq = load_rgb(r_color, yy * width + xx);
+                    lo = fmin(lo, cq);
+                    hi = fmax(hi, cq);
+                    c[3 * (dy + 1) + dx + 1] = rgb_to_ycocg(cq);
                 }
-            float3 hist = clamp(hrgb, lo, hi);
-            // Moving edges keep less history (the usual TAA feedback by speed): a history that
-            // moved 1/MOTION_FADE px or more is not used; a still one gets weight 1 - beta.
+            for (int k = 0; k < 9; ++k) m += c[k];
+            m /= 9.0f;
+            float3 var = (float3)(0.0f);
+            for (int k = 0; k < 9; ++k) var += (c[k] - m) * (c[k] - m);
+            float3 e = GAMMA * sqrt(var / 9.0f) + CLIP_EPS;
+            float3 v = rgb_to_ycocg(fmax(hrgb, 0.0f)) - m;  // fmax: Catmull-Rom's negative lobes
+            float ratio = fmax(fabs(v.x) / e.x, fmax(fabs(v.y) / e.y, fabs(v.z) / e.z));
+            float3 hist = clamp(ratio > 1.0f ? ycocg_to_rgb(m + v / ratio) : fmax(hrgb, 0.0f), lo, hi);
+            // Moving edges keep less history (TAA's feedback by speed): a history that moved
+            // 1/MOTION_FADE px or more is not used; a still one gets weight 1 - beta.
             float2 mv = sp.xy - xc;
             float b = fmin(1.0f, beta + MOTION_FADE * sqrt(mv.x * mv.x + mv.y * mv.y));
             out = b * f + (1.0f - b) * hist;

@@ -34,9 +34,10 @@ disocclusion) the output has only the frame's own 1-5 samples, and edges flicker
 supersampling (§8 leaves silhouettes to future work). `edges = resolve` (`auto`, the default:
 wherever the scene has silhouettes) adds pass
 "resolve" (shaders/amortized/resolve.cl): next to a failed buffer, a Catmull-Rom history of the
-output, clipped to the 3×3 box of this frame's outputs and kept only where its depth lies within
-the neighbourhood's, is blended in with weight 1 - β (less as the edge moves); elsewhere the output
-is untouched. The history is 6 B/px more state. `edges = off` is the paper's output.
+output, reprojected with the motion of the front-most sample of the 3×3, clipped to the variance
+box (within the min/max box) of this frame's 3×3 outputs and kept only where its depth lies within
+the neighbourhood's, is blended in with weight 1 - β (less as the edge moves fast); elsewhere the
+output is untouched. The history is 6 B/px more state. `edges = off` is the paper's output.
 
 State at the paper's precision (§7): 4 half-float RGBA buffers (colour + view depth) = 32 B/px,
 N in two 8-bit ping-pong buffers = 2 B/px, and, only for dynamic shading with `shading = paper`,
