@@ -79,8 +79,8 @@ def resolve(color: np.ndarray, fail: np.ndarray, p_sample: np.ndarray, n_sample:
     pidx = np.pad(idx, 1, mode="edge")
     cand_d = [img] + [pad[dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)]
     cand_i = [idx] + [pidx[dy : dy + height, dx : dx + width] for dy in range(3) for dx in range(3)]
-    front = np.take_along_axis(np.stack(cand_i).reshape(10, n), np.argmin(np.stack(cand_d).reshape(10, n), axis=0)[None],
-                               axis=0)[0]
+    nearest = np.argmin(np.stack(cand_d).reshape(10, n), axis=0)[None]
+    front = np.take_along_axis(np.stack(cand_i).reshape(10, n), nearest, axis=0)[0]
     front = np.where(np.isinf(ds32[front]), np.arange(n), front)
     obj_f = obj[front]
     p = np.asarray(p_sample, np.float64)[front, :3]
