@@ -71,6 +71,11 @@ class DeviceInfo:
     device: cl.Device = field(compare=False, repr=False)
     problem: str = field(default="", compare=False)  # why a kernel does not build there ("" = it builds)
 
+    @property
+    def pocl(self) -> bool:
+        """A PoCL device (the portable CPU implementation CI and the tests run on)."""
+        return "portable" in self.platform.lower() or "pocl" in self.platform.lower()
+
 
 CORRECT_DIVIDE_SQRT = "-cl-fp32-correctly-rounded-divide-sqrt"
 
@@ -158,14 +163,16 @@ def devices() -> list[DeviceInfo]:
     return out
 
 
+def usable(infos: list[DeviceInfo]) -> list[DeviceInfo]:
+    """The devices that build kernels (one that does not lists itself with its `problem`)."""
+    return [i for i in infos if not i.problem]
+
+
 def default_device(infos: list[DeviceInfo]) -> DeviceInfo:
     """The first PoCL device that builds kernels (the device CI and the tests run on), else the
     first device that does, else the first device (whose builds then fail with its reason)."""
-    usable = [i for i in infos if not i.problem] or infos
-    for info in usable:
-        if "portable" in info.platform.lower() or "pocl" in info.platform.lower():
-            return info
-    return usable[0]
+    candidates = usable(infos) or infos
+    return next((i for i in candidates if i.pocl), candidates[0])
 
 
 def _pick(spec: str | None) -> DeviceInfo:

@@ -57,7 +57,7 @@ def gpu():
 
 
 def device_lanes() -> list[tuple[str, int]]:
-    """(device spec, LANES) to run kernel tests with: every OpenCL device present with the LANES
+    """(device spec, LANES) to run kernel tests with: every OpenCL device that builds kernels, with the LANES
     its probe picks (gpu/context.py choose_lanes), and PoCL (the portable CPU device) with both 1
     and 8. Empty where there is no device."""
     from workbench.gpu import context
@@ -67,11 +67,8 @@ def device_lanes() -> list[tuple[str, int]]:
     except context.GpuError:
         return []
     out = []
-    for info in infos:
-        if info.problem:  # lists itself but builds nothing (workbench devices says why)
-            continue
-        pocl = "portable" in info.platform.lower() or "pocl" in info.platform.lower()
-        for lanes in (1, 8) if pocl else (context.choose_lanes(info),):
+    for info in context.usable(infos):  # one that builds nothing says why in `workbench devices`
+        for lanes in (1, 8) if info.pocl else (context.choose_lanes(info),):
             out.append((info.spec, lanes))
     return out
 

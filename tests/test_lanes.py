@@ -110,7 +110,7 @@ def test_shade_matches_reference(cl_gpu, four_scene, static):
 
 def pocl_at(lanes: int):
     info = context.default_device(context.devices())
-    if not ("portable" in info.platform.lower() or "pocl" in info.platform.lower()):
+    if not info.pocl:
         pytest.skip("PoCL is not present")
     from conftest import _CONTEXTS
 

@@ -187,10 +187,10 @@ class Harness:
 
 
 def _devices() -> list:
-    from workbench.gpu.context import GpuError, devices
+    from workbench.gpu.context import GpuError, devices, usable
 
     try:
-        return [i for i in devices() if not i.problem]  # one that builds nothing says why in `workbench devices`
+        return usable(devices())
     except GpuError:
         return []
 

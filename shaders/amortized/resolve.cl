@@ -83,16 +83,19 @@ inline float3 resolve_px(__global const float* r_color, __global const float4* r
                          int height, float beta, float depth_tol, int x, int y, float3 f, float4 P) {
     float3 out = f;
     float2 xc = (float2)(x + 0.5f, y + 0.5f);
-    // The front-most sample of the 3×3 (the first of the nearest, this pixel first, then row by row).
-    float dfront = P.w >= 0.0f ? r_n_sample[y * width + x].w : DEPTH_MAX;
+    // One pass over the 3×3 samples: the front-most (the first of the nearest, this pixel first,
+    // then row by row), whose motion the history follows, and their depth range [dlo, dhi]: the
+    // history must show a surface that is still here (a silhouette's two sides; not an occluder
+    // that moved on).
+    float dlo = P.w >= 0.0f ? r_n_sample[y * width + x].w : DEPTH_MAX, dhi = dlo;
     for (int dy = -1; dy <= 1; ++dy)
         for (int dx = -1; dx <= 1; ++dx) {
             int q = clamp(y + dy, 0, height - 1) * width + clamp(x + dx, 0, width - 1);
             float4 Pq = r_p_sample[q];
-            if (Pq.w >= 0.0f && r_n_sample[q].w < dfront) {
-                dfront = r_n_sample[q].w;
-                P = Pq;
-            }
+            float dq = Pq.w >= 0.0f ? r_n_sample[q].w : DEPTH_MAX;
+            if (Pq.w >= 0.0f && dq < dlo) P = Pq;
+            dlo = fmin(dlo, dq);
+            dhi = fmax(dhi, dq);
         }
     int o = (int)P.w;
     float3 sp;
@@ -107,16 +110,6 @@ inline float3 resolve_px(__global const float* r_color, __global const float4* r
         // (a slow orbit) blurs under a bilinear fetch (TAA's reason too).
         float md, dh;
         float3 hrgb = packed_catmull_rom(r_history, width, height, sp.xy - 0.5f, &dh, &md);
-        // The history must show a surface that is still here: its depth within the depth range
-        // of this frame's 3×3 samples (a silhouette's two sides; not an occluder that moved on).
-        float dlo = DEPTH_MAX, dhi = 0.0f;
-        for (int dy = -1; dy <= 1; ++dy)
-            for (int dx = -1; dx <= 1; ++dx) {
-                int q = clamp(y + dy, 0, height - 1) * width + clamp(x + dx, 0, width - 1);
-                float dq = r_p_sample[q].w >= 0.0f ? r_n_sample[q].w : DEPTH_MAX;
-                dlo = fmin(dlo, dq);
-                dhi = fmax(dhi, dq);
-            }
         if (md > 0.0f && dh >= dlo * (1.0f - depth_tol) && dh <= dhi * (1.0f + depth_tol)) {
             // Clip the history toward the mean of this frame's 3×3 outputs until it is within
             // GAMMA standard deviations (YCoCg, Salvi 2016), then to their min/max box (the edge's

@@ -1,5 +1,6 @@
-// simd8.cl -- the 8-pixel SIMD helpers of the passes that keep PoCL's explicit float8 form
-// (gather, update, resolve: one work-item does 8 consecutive pixels of a row).
+// simd8.cl -- the 8-pixel SIMD helpers of amortized's gather, the one pass still in PoCL's explicit
+// float8 form at every LANES (one work-item does 8 consecutive pixels of a row; the passes written
+// for LANES use common/lanes.cl instead).
 //
 // Inline forms, not the built-ins: on PoCL each math built-in is a library call
 // (common/fastmath.cl says why). Private arrays are unions so that lanes can be read one by
@@ -22,7 +23,6 @@ FM_INLINE float8 abs8(float8 x) { return x < 0.0f ? -x : x; }
 FM_INLINE float8 min8(float8 a, float8 b) { return a < b ? a : b; }
 FM_INLINE float8 max8(float8 a, float8 b) { return a > b ? a : b; }
 FM_INLINE float8 clamp8(float8 x, float lo, float hi) { return min8(max8(x, (float8)(lo)), (float8)(hi)); }
-FM_INLINE int8 imin8(int8 a, int b) { return a < b ? a : (int8)(b); }
 FM_INLINE int8 iclamp8(int8 x, int lo, int hi) { return x < lo ? (int8)(lo) : (x > hi ? (int8)(hi) : x); }
 FM_INLINE float8 floor8(float8 x) { float8 t = convert_float8(convert_int8_rtz(x)); return t > x ? t - 1.0f : t; }
 

@@ -325,21 +325,20 @@ def write_video(source: RecordingFrames | SessionFrames, layout: Layout, frames:
                                              output_params=["-crf", str(crf), "-preset", "medium",
                                                             "-movflags", "+faststart"],
                                              ffmpeg_log_level="error")
-        with _held(term):  # starts ffmpeg
+        with term.held():  # starts ffmpeg
             writer.send(None)
         for t in tqdm(frames, desc="video", unit="frame", disable=not progress, file=sys.stderr):
             images, gt = source.frame(layout.methods, t, eval_row)
             data = np.ascontiguousarray(compose(layout, t, images, gt, font)).tobytes()
-            with _held(term):
+            with term.held():
                 writer.send(data)
-        with _held(term):
+        with term.held():
             writer.close()
         writer = None
         os.chmod(tmp, file_mode())  # the mode open() gives
         os.replace(tmp, out)
     except BaseException:
-        if term is not None:
-            term.hold = True  # the clean-up runs to its end (a second SIGTERM changes nothing)
+        term.hold = True  # the clean-up runs to its end (a second SIGTERM changes nothing)
         if writer is not None:
             try:
                 writer.close()  # ffmpeg gets EOF and is waited for: it cannot write the file after this
@@ -349,8 +348,7 @@ def write_video(source: RecordingFrames | SessionFrames, layout: Layout, frames:
             os.unlink(tmp)
         raise
     finally:
-        if term is not None:
-            term.restore()
+        term.restore()
     return out
 
 
@@ -358,23 +356,24 @@ class _Term:
     """SIGTERM (a killed export, e.g. the GUI closing) raises SystemExit, so the temp file is
     removed like on any other failure. Inside the encoder's own calls (starting ffmpeg, a frame,
     closing) it is held until the call returns: interrupted there, imageio-ffmpeg would leave an
-    ffmpeg process behind that could still create the file after it was removed."""
+    ffmpeg process behind that could still create the file after it was removed. Off the main
+    thread (signals go to the main thread only) nothing is installed."""
 
     def __init__(self) -> None:
         self.hold = False
         self.pending: int | None = None
+        self.installed = False
         self.old: Any = None
 
     @classmethod
-    def install(cls) -> _Term | None:
-        """The handler, on the main thread (None elsewhere: signals go to the main thread only)."""
+    def install(cls) -> _Term:
         import signal
         import threading
 
-        if threading.current_thread() is not threading.main_thread():
-            return None
         term = cls()
-        term.old = signal.signal(signal.SIGTERM, term.handle)
+        if threading.current_thread() is threading.main_thread():
+            term.old = signal.signal(signal.SIGTERM, term.handle)
+            term.installed = True
         return term
 
     def handle(self, signum: int, _frame: Any) -> None:
@@ -383,25 +382,22 @@ class _Term:
         else:
             raise SystemExit(128 + signum)
 
+    @contextlib.contextmanager
+    def held(self):
+        """SIGTERM held for the block, then acted on."""
+        self.hold = True
+        try:
+            yield
+        finally:
+            self.hold = False
+        if self.pending is not None:
+            raise SystemExit(128 + self.pending)
+
     def restore(self) -> None:
-        import signal
+        if self.installed:
+            import signal
 
-        signal.signal(signal.SIGTERM, self.old)
-
-
-@contextlib.contextmanager
-def _held(term: _Term | None):
-    """SIGTERM held for the block, then acted on."""
-    if term is None:
-        yield
-        return
-    term.hold = True
-    try:
-        yield
-    finally:
-        term.hold = False
-    if term.pending is not None:
-        raise SystemExit(128 + term.pending)
+            signal.signal(signal.SIGTERM, self.old)
 
 
 def make_video(target: str, out: str, methods: str | None = None, frames: int | None = None, size: str | None = None,
