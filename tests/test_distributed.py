@@ -162,6 +162,29 @@ def test_scheduler_from_environment(monkeypatch):
     assert time.monotonic() - t0 < 30
 
 
+def test_a_failed_client_is_freed_at_once(monkeypatch):
+    """A Client whose connection failed is freed inside client_for, not by some later garbage
+    collection: its __del__ closes it, and run inside another Client's start (which holds
+    distributed's class-wide LoopRunner lock that close() takes too) that deadlocks."""
+    import gc
+
+    from distributed import Client
+
+    def alive() -> int:
+        return sum(isinstance(o, Client) for o in gc.get_objects())
+
+    gc.collect()
+    before = alive()
+    gc.disable()  # no collection but client_for's own between the failure and the count
+    try:
+        for address in ("no-port-here", "tcp://127.0.0.1:1"):
+            with pytest.raises(WorkbenchError, match="cannot reach"):
+                distributed.client_for(address, timeout=1)
+            assert alive() == before, address
+    finally:
+        gc.enable()
+
+
 def test_worker_killed_mid_run(cluster, cache, gpu):
     """SIGKILL a worker while it runs a frame: its task is rerun elsewhere, the frames reported done
     are kept, and every frame ends complete and identical to one process."""

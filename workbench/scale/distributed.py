@@ -18,6 +18,7 @@ cannot cost a frame that was reported done.
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import importlib.metadata
 import json
@@ -67,9 +68,15 @@ def client_for(scheduler: str | None, timeout: float = CONNECT_TIMEOUT_S):
     except Exception as exc:  # no answer (OSError, TimeoutError), a bad address, or distributed's own assert
         # when its IO-loop thread does not start within 10 s (a loaded machine): one line either way
         why = str(exc).strip() or f"{type(exc).__name__} while starting the client"
-        raise WorkbenchError(f"cannot reach the Dask scheduler '{scheduler}': {why}", field=where) from None
-    check_workers(client, where)
-    return client
+    else:
+        check_workers(client, where)
+        return client
+    # The half-built Client lives on in the failed constructor's frames. Left to a later garbage
+    # collection, its __del__ may run inside another Client's start, which holds distributed's
+    # class-wide, non-reentrant LoopRunner lock that close() takes too: a deadlock (one CI run hung
+    # so). The traceback is gone now (outside the except block), so collect it here, lock-free.
+    gc.collect()
+    raise WorkbenchError(f"cannot reach the Dask scheduler '{scheduler}': {why}", field=where)
 
 
 def local_client(n_workers: int | None = None, env: dict[str, str] | None = None):
