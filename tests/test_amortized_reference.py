@@ -213,8 +213,8 @@ _RUNS: dict[tuple[str, str, int], list[dict]] = {}
 
 @pytest.fixture(params=SCENARIOS)
 def frames(request, cl_gpu):
-    """The scenario's frames on every device and LANES (conftest.cl_gpu): gather stays 8 pixels per
-    work-item at either LANES, update and resolve follow it."""
+    """The scenario's frames on every device and LANES (conftest.cl_gpu): gather, update and resolve
+    take LANES pixels per work-item."""
     name = request.param
     key = (name, cl_gpu.info.spec, cl_gpu.lanes)
     if key not in _RUNS:
@@ -485,30 +485,33 @@ def test_bilinear_form_is_the_tent_sum_reference():
 
 PROBE = """
 #include "amortized/gather.cl"
-// One reprojection per work-item through gather.cl's reconstruct8, lane 0 only: screen position s
+// One reprojection per work-item through gather.cl's reconstructL, lane 0 only: screen position s
 // (camera-space point (s, 1) under unit intrinsics), radius r, buffer k, 4×4 texels.
 __kernel void probe(__global const float2* r_s, __global const float* r_r, __global const int* r_k,
                     __global const float4* r_intr, __global const half* r_planes,
                     __global float4* rw_acc, __global uint* rw_ok) {
     int j = get_global_id(0);
-    float8 acc[4];  // r, g, b, w planes
-    for (int c = 0; c < 4; ++c) acc[c] = (float8)(0.0f);
-    uint ok = reconstruct8(r_k[j], (float8)(r_s[j].x), (float8)(r_s[j].y), (float8)(1.0f), (float8)(r_r[j]), 1,
+    floatL acc[4];  // r, g, b, w planes
+    for (int c = 0; c < 4; ++c) acc[c] = (floatL)(0.0f);
+    uint ok = reconstructL(r_k[j], (floatL)(r_s[j].x), (floatL)(r_s[j].y), (floatL)(1.0f), (floatL)(r_r[j]), 1,
                            r_intr, 4, 4, r_planes + (size_t)j * 4 * 16 * 4, 16, 0.5f, acc, 0);
     rw_ok[j] = (ok & 1u) << r_k[j];
-    rw_acc[j] = (float4)(acc[0].s0, acc[1].s0, acc[2].s0, acc[3].s0);
+    FL a0, a1, a2, a3;
+    a0.v = acc[0]; a1.v = acc[1]; a2.v = acc[2]; a3.v = acc[3];
+    rw_acc[j] = (float4)(a0.s[0], a1.s[0], a2.s[0], a3.s[0]);
 }
 """
 
 
-def test_bilinear_form_is_the_tent_sum_kernel(gpu):
-    """gather.cl's reconstruct8 (tent weights, separable eq. 19, one bilinear fetch per buffer) gives
+def test_bilinear_form_is_the_tent_sum_kernel(cl_gpu):
+    """gather.cl's reconstructL (tent weights, separable eq. 19, one bilinear fetch per buffer) gives
     w_k b(⌊p_k⌋ + o_k) equal to the reference's 16-tap sum and w_k to 1e-6 (float32), for each buffer's φ_k,
     o_k = 1 and w_k = 0 included; a zero-weight tent fails, every other one passes (depths all 1)."""
     defines = dict(KERNEL_DEFINES)
     defines["FRAME_STRIDE"] = defines["FR_OBJ"] + defines["FR_OBJ_STRIDE"]
-    opts = [f"-I{SHADER_DIR}"] + [f"-D{k}={v}" for k, v in defines.items()] + gpu.build_options
-    prg = cl.Program(gpu.ctx, PROBE).build(options=opts)
+    opts = ([f"-I{SHADER_DIR}"] + [f"-D{k}={v}" for k, v in defines.items()] + [f"-DLANES={cl_gpu.lanes}"]
+            + cl_gpu.build_options)
+    prg = cl.Program(cl_gpu.ctx, PROBE).build(options=opts)
     u, r, texel = _random_taps(20000, seed=2)
     n = len(u)
     k = np.arange(n, dtype=np.int32) % K
@@ -520,10 +523,10 @@ def test_bilinear_form_is_the_tent_sum_kernel(gpu):
     planes[np.arange(n), k, 1:3, 1:3] = blocks
     planes[np.arange(n), k, 1:3, 1:3, 3] = 1.0
     intr = np.array([[1] * 4, [1] * 4, [0] * 4, [0] * 4], np.float32)
-    d_acc, d_ok = gpu.empty((n, 4), np.float32), gpu.empty((n,), np.uint32)
-    cl.Kernel(prg, "probe")(gpu.queue, (n,), None, gpu.to_device(s).data, gpu.to_device(r).data,
-                            gpu.to_device(k).data, gpu.to_device(intr).data, gpu.to_device(planes.reshape(-1)).data,
-                            d_acc.data, d_ok.data)
+    d_acc, d_ok = cl_gpu.empty((n, 4), np.float32), cl_gpu.empty((n,), np.uint32)
+    dev = cl_gpu.to_device
+    cl.Kernel(prg, "probe")(cl_gpu.queue, (n,), None, dev(s).data, dev(r).data, dev(k).data, dev(intr).data,
+                            dev(planes.reshape(-1)).data, d_acc.data, d_ok.data)
     acc, ok = d_acc.get().astype(np.float64), d_ok.get()
     tex = texel.astype(np.float64)
     tex[..., 3] = 1.0

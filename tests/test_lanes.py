@@ -123,7 +123,7 @@ def pocl_at(lanes: int):
 METHODS = ["noaa", "jittered", "ss4", "amortized", "taa"]
 
 
-@pytest.mark.parametrize("session", ["brick_pan", "teapot", "indoor", "moving_light"])
+@pytest.mark.parametrize("session", ["brick_pan", "teapot", "indoor", "moving_light", "figure"])
 def test_whole_frames_are_the_same_bits_at_lanes_1_and_8(session):
     """Every shipped method, 5 frames of each session at 48×36: colour and every map, bit for bit."""
     from workbench.engine.methods import make_method
@@ -145,6 +145,27 @@ def test_whole_frames_are_the_same_bits_at_lanes_1_and_8(session):
         assert np.array_equal(e1, e8) and m1.keys() == m8.keys()
         for name in m1:
             assert np.array_equal(m1[name], m8[name], equal_nan=True), f"{session}: {key} frame {t}: map {name}"
+
+
+def test_gather_with_cast_points_is_the_same_bits_at_lanes_1_and_8():
+    """Amortized with points = cast (x_c and x_q cast, not derived) on disocclusion's edges: "gather"
+    takes each lane's own object maps at LANES 8 where its 8 pixels see several objects, the one
+    object's scalars at LANES 1 (unless the pixel's quadrant sees another object than its center);
+    the same bits either way. (That the maps are the right ones the reference tests check.)"""
+    from workbench.engine.methods import make_method
+    from workbench.engine.session import load
+
+    s = load(SESSIONS / "disocclusion.toml")
+    out = {}
+    for lanes in (1, 8):
+        r = renderer(s.scene, (48, 36), pocl_at(lanes))
+        m = make_method("amortized", r, {**(s.params.get("amortized") or {}), "points": "cast"}, seed=s.seed)
+        out[lanes] = [(m.render(t).color, m.fail.get(), m.aux.get()) for t in range(s.start, s.start + 5)]
+    edges = 0
+    for (c1, f1, a1), (c8, f8, a8) in zip(out[1], out[8]):
+        assert np.array_equal(c1, c8) and np.array_equal(f1, f8) and np.array_equal(a1, a8)
+        edges += int((f8 != 0).sum())
+    assert edges > 0, "no reprojection failed: the edges this test is about were not drawn"
 
 
 def test_gpu_configuration_on_pocl_is_the_same_bits():

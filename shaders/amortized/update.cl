@@ -65,7 +65,7 @@ FM_INLINE floatL alpha_tau_b(__global const float* slice, int n_v, floatL vx, fl
 
 #pragma OPENCL FP_CONTRACT OFF
 
-// RELIGHT's packed normal + ks (gather.cl nrm_decode8): each component as rint(2047 c) + 2048 in
+// RELIGHT's packed normal + ks (gather.cl nrm_decodeL): each component as rint(2047 c) + 2048 in
 // 12 bits, ks as rint(4095 ks); lo = x | y << 12 | z << 24 (z's low 8 bits), hi = z >> 8 | ks << 4.
 FM_INLINE uintL nrm_qL(floatL c) { return convert_uintL((minL(maxL(c, (floatL)(-1.0f)), (floatL)(1.0f)) * 2047.0f + 2048.0f + 0x1p23f) - 0x1p23f); }
 FM_INLINE uintL ks_qL(floatL c) { return convert_uintL((minL(maxL(c, (floatL)(0.0f)), (floatL)(1.0f)) * 4095.0f + 0x1p23f) - 0x1p23f); }

@@ -12,9 +12,9 @@
 //   LANE_IOTA             (0, 1, .., LANES - 1) as intL
 //   vloadL(i, p)          LANES consecutive values p[i*LANES ..]
 //   vstoreL(v, i, p)
-//   convert_floatL/intL/uintL, as_uintL/intL
-//   FL IL UL              the lanes of a floatL/intL/uintL one by one (.v, .s[l])
-//   minL maxL absL clampL floorL iminL   inline forms of the built-ins
+//   convert_floatL/intL/uintL/ulongL, as_uintL/intL/floatL
+//   FL IL UL ULL          the lanes of a floatL/intL/uintL/ulongL one by one (.v, .s[l])
+//   minL maxL absL clampL floorL iminL iclampL   inline forms of the built-ins
 //   LN(name)              name (LANES 1) or name##_x8: the materials' lane form
 
 #ifndef LANES_CL
@@ -39,6 +39,7 @@ typedef ulong8 ulongL;
 #define convert_intL_rtz convert_int8_rtz
 #define as_uintL as_uint8
 #define as_intL as_int8
+#define as_floatL as_float8
 #define LN(name) name##_x8
 #elif LANES == 1
 typedef float floatL;
@@ -55,6 +56,7 @@ typedef ulong ulongL;
 #define convert_intL_rtz(x) ((int)(x))
 #define as_uintL as_uint
 #define as_intL as_int
+#define as_floatL as_float
 #define LN(name) name
 #else
 #error "LANES must be 1 or 8"
@@ -66,6 +68,7 @@ typedef ulong ulongL;
 typedef union { floatL v; float s[LANES]; } FL;
 typedef union { intL v; int s[LANES]; } IL;
 typedef union { uintL v; uint s[LANES]; } UL;
+typedef union { ulongL v; ulong s[LANES]; } ULL;
 
 #define LANE_INLINE inline __attribute__((always_inline))
 LANE_INLINE floatL minL(floatL a, floatL b) { return a < b ? a : b; }
@@ -74,6 +77,7 @@ LANE_INLINE floatL absL(floatL x) { return x < 0.0f ? -x : x; }
 LANE_INLINE floatL clampL(floatL x, float lo, float hi) { return minL(maxL(x, (floatL)(lo)), (floatL)(hi)); }
 LANE_INLINE floatL floorL(floatL x) { floatL t = convert_floatL(convert_intL_rtz(x)); return t > x ? t - 1.0f : t; }
 LANE_INLINE intL iminL(intL a, int b) { return a < b ? a : (intL)(b); }
+LANE_INLINE intL iclampL(intL x, int lo, int hi) { return x < lo ? (intL)(lo) : (x > hi ? (intL)(hi) : x); }
 
 // }}}
 

@@ -422,7 +422,7 @@ def reproject_into_buffer(plane: np.ndarray, fr_k: np.ndarray, k: int, obj: np.n
 
 def relight(albedo: np.ndarray, normal: np.ndarray, ks: np.ndarray, fr: np.ndarray, obj: np.ndarray,
             p_obj: np.ndarray, n_geo: np.ndarray, shininess: np.ndarray, lightings: dict | None = None) -> np.ndarray:
-    """L_t of reconstructed static layers (gather.cl relight8): shade.cl's lighting at frame t of
+    """L_t of reconstructed static layers (gather.cl relightL): shade.cl's lighting at frame t of
     albedo, the mean bumped object-space normal (its world direction, turned to the camera's side
     of the surface by the geometric normal) and ks, with Toksvig's lobe for a mean normal of length
     |n| < 1: s' = s |n| / (|n| + s (1 − |n|)), ks' = ks (1 + s') / (1 + s). An object in `lightings`

@@ -22,7 +22,7 @@ Per frame t (i = i(t) from the irregular sequence of §5.2, or round-robin):
 Changing shading (`shading`). Where a light or the view-dependent shading changes over time the
 default is `relight`: the buffers amortize the static layer (albedo, the bumped object-space
 normal, ks; shaders/shade.cl STATIC_OUT) instead of the lit colour, eq. 12 as for colours, and
-step 3 lights each buffer's reconstruction at frame t (gather.cl relight8, with Toksvig's lobe for
+step 3 lights each buffer's reconstruction at frame t (gather.cl relightL, with Toksvig's lobe for
 the shortened mean normal) before the sum of eq. 20. The static layer does not change, so α
 follows eq. 21 alone, there is no lag and no residual, and a light switched on is seen in the
 frame it happens. `paper` keeps the paper's colour buffers with the residual bound of §6 (eq.
@@ -236,7 +236,7 @@ class AmortizedSupersampling(Method):
 
         # Steps 1-3 (§4.2): reproject into every buffer, test depths, reconstruct b̃ and f̃ (eq. 19-20).
         gather = Pass(g, "amortized/gather.cl", "gather", defines)
-        gather((-(-w // 8), h), r_p_center=surf_c.p_obj, r_n_center=surf_c.n_obj, r_p_quad=surf_q.p_obj,
+        gather((-(-w // g.lanes), h), r_p_center=surf_c.p_obj, r_n_center=surf_c.n_obj, r_p_quad=surf_q.p_obj,
                r_n_quad=surf_q.n_obj, r_sample=sample, r_frames=frames, r_lanes=lanes, r_buffers=self.buffers,
                r_n_prev=n_prev, width=w, height=h, i_t=i, depth_tol=self.params["depth_tol"], has_buffer=has_buffer,
                rw_b_tilde=self.b_tilde, rw_f_tilde=self.f_tilde, rw_fail=self.fail, rw_aux=self.aux,
