@@ -475,6 +475,16 @@ typedef struct {
 } Map34;
 #define MAP_E(M, i) ((M)->one ? (floatL)((M)->g[(M)->step * (i)]) : (M)->e[(i)])
 
+// Lane l's float4 base[stride * o_l + row] as four lanes vectors t[0..3] (its x, y, z, w).
+FM_INLINE void lanes_of_row(floatL* t, __global const float4* base, int stride, int row, const IL* o) {
+    FL x, y, z, w;
+#pragma unroll
+    for (int l = 0; l < LANES; ++l) {
+        float4 v = base[stride * o->s[l] + row];
+        x.s[l] = v.x; y.s[l] = v.y; z.s[l] = v.z; w.s[l] = v.w;
+    }
+    t[0] = x.v; t[1] = y.v; t[2] = z.v; t[3] = w.v;
+}
 // Lane l's map: rows base[stride * o_l + 0..2] (frame records: object->world at FR_OBJ, world->object
 // at FR_OBJ + 3; background lanes carry object 0 and are masked by the caller).
 FM_INLINE void load_map(Map34* M, __global const float4* base, int stride, const IL* o, int uniform) {
@@ -483,15 +493,7 @@ FM_INLINE void load_map(Map34* M, __global const float4* base, int stride, const
     M->g = (__global const float*)(base + stride * o->s[0]);
     if (uniform) return;
 #pragma unroll
-    for (int r = 0; r < 3; ++r) {
-        FL t0, t1, t2, t3;
-#pragma unroll
-        for (int l = 0; l < LANES; ++l) {
-            float4 row = base[stride * o->s[l] + r];
-            t0.s[l] = row.x; t1.s[l] = row.y; t2.s[l] = row.z; t3.s[l] = row.w;
-        }
-        M->e[4 * r] = t0.v; M->e[4 * r + 1] = t1.v; M->e[4 * r + 2] = t2.v; M->e[4 * r + 3] = t3.v;
-    }
+    for (int r = 0; r < 3; ++r) lanes_of_row(M->e + 4 * r, base, stride, r, o);
 }
 // The K maps from lane l's object o_l into each buffer's camera (r_lanes: row e of object o at
 // 4 + 12 o + e, buffer k in float4 lane k): one float4 read gives an entry of all four.
@@ -505,13 +507,10 @@ FM_INLINE void load_buffer_maps(Map34* C, __global const float4* r_lanes, const 
     if (uniform) return;
 #pragma unroll
     for (int e = 0; e < 12; ++e) {
-        FL t0, t1, t2, t3;
+        floatL t[K];
+        lanes_of_row(t, r_lanes + 4, 12, e, o);
 #pragma unroll
-        for (int l = 0; l < LANES; ++l) {
-            float4 row = r_lanes[4 + 12 * o->s[l] + e];
-            t0.s[l] = row.x; t1.s[l] = row.y; t2.s[l] = row.z; t3.s[l] = row.w;
-        }
-        C[0].e[e] = t0.v; C[1].e[e] = t1.v; C[2].e[e] = t2.v; C[3].e[e] = t3.v;
+        for (int k = 0; k < K; ++k) C[k].e[e] = t[k];
     }
 }
 
@@ -522,21 +521,17 @@ FM_INLINE VL map_affine(const Map34* M, VL p) {
     r.z = MAP_E(M, 8) * p.x + MAP_E(M, 9) * p.y + MAP_E(M, 10) * p.z + MAP_E(M, 11);
     return r;
 }
-FM_INLINE VL map_linear(const Map34* M, VL v) {
+// The 3×3 part times v, row i of the product from entries rs i + cs j (constants after inlining).
+FM_INLINE VL map_mul3(const Map34* M, VL v, int rs, int cs) {
     VL r;
-    r.x = MAP_E(M, 0) * v.x + MAP_E(M, 1) * v.y + MAP_E(M, 2) * v.z;
-    r.y = MAP_E(M, 4) * v.x + MAP_E(M, 5) * v.y + MAP_E(M, 6) * v.z;
-    r.z = MAP_E(M, 8) * v.x + MAP_E(M, 9) * v.y + MAP_E(M, 10) * v.z;
+    r.x = MAP_E(M, 0) * v.x + MAP_E(M, cs) * v.y + MAP_E(M, 2 * cs) * v.z;
+    r.y = MAP_E(M, rs) * v.x + MAP_E(M, rs + cs) * v.y + MAP_E(M, rs + 2 * cs) * v.z;
+    r.z = MAP_E(M, 2 * rs) * v.x + MAP_E(M, 2 * rs + cs) * v.y + MAP_E(M, 2 * rs + 2 * cs) * v.z;
     return r;
 }
-// The transpose's linear part: a normal through the world->object rows (frame.cl normal_to_world).
-FM_INLINE VL map_linear_t(const Map34* M, VL v) {
-    VL r;
-    r.x = MAP_E(M, 0) * v.x + MAP_E(M, 4) * v.y + MAP_E(M, 8) * v.z;
-    r.y = MAP_E(M, 1) * v.x + MAP_E(M, 5) * v.y + MAP_E(M, 9) * v.z;
-    r.z = MAP_E(M, 2) * v.x + MAP_E(M, 6) * v.y + MAP_E(M, 10) * v.z;
-    return r;
-}
+FM_INLINE VL map_linear(const Map34* M, VL v) { return map_mul3(M, v, 4, 1); }
+// The transpose's: a normal through the world->object rows (frame.cl normal_to_world).
+FM_INLINE VL map_linear_t(const Map34* M, VL v) { return map_mul3(M, v, 1, 4); }
 FM_INLINE VL vl_affine(__global const float4* m, VL p) {  // one map for every lane: rows m[0..2]
     VL r;
     r.x = m[0].x * p.x + m[0].y * p.y + m[0].z * p.z + m[0].w;
