@@ -6,6 +6,7 @@ brick scene seen along a test camera (`brick_with_camera`); images are 48×36 to
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import re
 import sys
@@ -223,13 +224,12 @@ def psnr(ref: np.ndarray, img: np.ndarray) -> float:
 # }}}
 
 
-def run_on_xvfb(script: str, cwd: Path, timeout: float = 300) -> str:
-    """Run a Python script in a child process on an Xvfb display of its own; its stdout (the
-    window tests that need a fresh process: a user method or shader loaded as a user would)."""
+@contextlib.contextmanager
+def xvfb_display():
+    """An Xvfb display of the test's own for child processes: yields its name (":N"), then stops it."""
     import os
     import shutil
     import subprocess
-    import sys
     import time
 
     if shutil.which("Xvfb") is None:
@@ -239,11 +239,22 @@ def run_on_xvfb(script: str, cwd: Path, timeout: float = 300) -> str:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.0)
-        env = dict(os.environ, DISPLAY=display, QT_QPA_PLATFORM="xcb")
-        p = subprocess.run([sys.executable, "-c", script], cwd=cwd, env=env, capture_output=True, text=True,
-                           timeout=timeout)
+        yield display
     finally:
         xvfb.terminate()
         xvfb.wait(timeout=10)
+
+
+def run_on_xvfb(script: str, cwd: Path, timeout: float = 300) -> str:
+    """Run a Python script in a child process on an Xvfb display of its own; its stdout (the
+    window tests that need a fresh process: a user method or shader loaded as a user would)."""
+    import os
+    import subprocess
+    import sys
+
+    with xvfb_display() as display:
+        env = dict(os.environ, DISPLAY=display, QT_QPA_PLATFORM="xcb")
+        p = subprocess.run([sys.executable, "-c", script], cwd=cwd, env=env, capture_output=True, text=True,
+                           timeout=timeout)
     assert p.returncode == 0, p.stderr[-3000:]
     return p.stdout

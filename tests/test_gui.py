@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import BRICK_PAN
+from conftest import BRICK_PAN, xvfb_display
 from workbench.engine import session as sessions
 
 W, H = 64, 48
@@ -82,39 +82,28 @@ def test_real_window_under_xvfb(tmp_path, shot):
     """A real X window (on an Xvfb display the test starts) renders frame 4 and closes without errors on stderr;
     its views are pixel-identical to the offscreen screenshot's (labels carry timings, so they may differ)."""
     import os
-    import shutil
     import subprocess
     import sys
-    import time
 
     import matplotlib.image
 
-    if shutil.which("Xvfb") is None:
-        pytest.fail("Xvfb is not installed (scripts/setup.sh installs it)")
-    display = f":{100 + os.getpid() % 800}"
-    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        time.sleep(1.0)
+    with xvfb_display() as display:
         out = tmp_path / "window.png"
         env = dict(os.environ, DISPLAY=display)
         p = subprocess.run([sys.executable, "-m", "workbench.cli", "gui", str(BRICK_PAN), "--size", f"{W}x{H}",
                             "--gt-samples", "8", "--frame", "4", "--window", "--screenshot", str(out)],
                            env=env, capture_output=True, text=True, timeout=300)
-        assert p.returncode == 0, p.stderr
-        bad = [ln for ln in p.stderr.splitlines() if "ERR" in ln or "Traceback" in ln or "error" in ln.lower()]
-        assert not bad, bad
-        img = matplotlib.image.imread(out)[..., :3]
-        assert img.shape == shot.shape
-        from workbench.gui.model import view_names
+    assert p.returncode == 0, p.stderr
+    bad = [ln for ln in p.stderr.splitlines() if "ERR" in ln or "Traceback" in ln or "error" in ln.lower()]
+    assert not bad, bad
+    img = matplotlib.image.imread(out)[..., :3]
+    assert img.shape == shot.shape
+    from workbench.gui.model import view_names
 
-        names = view_names(sessions.load(BRICK_PAN).methods)
-        got, want = _cells(img, names), _cells(shot, names)
-        for name in names:
-            assert np.array_equal(got[name], want[name]), name
-    finally:
-        xvfb.terminate()
-        xvfb.wait(timeout=10)
+    names = view_names(sessions.load(BRICK_PAN).methods)
+    got, want = _cells(img, names), _cells(shot, names)
+    for name in names:
+        assert np.array_equal(got[name], want[name]), name
 
 
 def test_psnr_plot_points_equal_run_metrics():
