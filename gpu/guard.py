@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import re
+import weakref
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -105,16 +106,35 @@ def signature(kernel: cl.Kernel) -> list[KernelArg]:
 
 
 # Buffers of a float type that also hold packed bits (amortized's relit normal planes, its edge
-# history's 11/11/10 rgb): buffer -> the (start, stop) element range that holds floats.
-_FLOAT_RANGE: dict[int, tuple[int, int]] = {}
+# history's 11/11/10 rgb): buffer address -> (the array, weakly; the (start, stop) element range that
+# holds floats). An entry counts only while its array lives: a freed buffer's address handed to a
+# new one (which the allocator does) must not narrow that one's check. One CI run's guard test
+# missed its NaN so, behind a range left by an amortized test.
+_FLOAT_RANGE: dict[int, tuple[weakref.ref, int, int]] = {}
 
 
-def float_range(buf: Any, start: int, stop: int) -> None:
-    """Declare that only elements start..stop-1 of `buf` (a pyopencl array or buffer) are floats:
-    the rest hold packed bits, which the guard must not read as half or float."""
+def _address(buf: Any) -> int:
     if isinstance(buf, cla.Array):
         buf = buf.base_data if buf.offset else buf.data
-    _FLOAT_RANGE[buf.int_ptr] = (int(start), int(stop))  # a freed buffer's address reused: fewer checks, never more
+    return buf.int_ptr
+
+
+def float_range(buf: cla.Array, start: int, stop: int) -> None:
+    """Declare that only elements start..stop-1 of `buf` (a pyopencl array, alive as long as the
+    declaration holds) are floats: the rest hold packed bits, which the guard must not read as half
+    or float."""
+    _FLOAT_RANGE[_address(buf)] = (weakref.ref(buf), int(start), int(stop))
+
+
+def _float_range(buf: Any, size: int) -> tuple[int, int]:
+    entry = _FLOAT_RANGE.get(_address(buf))
+    if entry is None:
+        return 0, size
+    owner = entry[0]()
+    if owner is None or _address(owner) != _address(buf):  # freed: the address is another buffer's now
+        del _FLOAT_RANGE[_address(buf)]
+        return 0, size
+    return entry[1], entry[2]
 
 
 def check(queue: cl.CommandQueue, pass_name: str, kernel: cl.Kernel, args: tuple[Any, ...],
@@ -132,7 +152,7 @@ def check(queue: cl.CommandQueue, pass_name: str, kernel: cl.Kernel, args: tuple
         dtype = np.dtype(_FLOAT_TYPES[a.base])
         host = np.empty(buf.size // dtype.itemsize, dtype)
         cl.enqueue_copy(queue, host, buf)  # blocking, after the kernel (in-order queue)
-        start, stop = _FLOAT_RANGE.get(buf.int_ptr, (0, host.size))
+        start, stop = _float_range(buf, host.size)
         bad = np.zeros(host.shape, bool)
         bad[start:stop] = ~np.isfinite(host[start:stop])
         if bad.any():

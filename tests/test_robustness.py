@@ -250,6 +250,23 @@ def test_guard_names_the_pass_and_the_buffer(gpu):
         assert np.isnan(nan_pass(gpu, [0.0])[0, 0])
 
 
+def test_a_float_range_ends_with_its_buffer(gpu):
+    """A buffer declared part floats, part packed bits (guard.float_range) is checked on its float
+    range alone while it lives; once it is freed, a new buffer at the same address (the allocator
+    hands addresses on) is checked whole. One CI run's NaN test above passed without raising so."""
+    import gc
+    import types
+
+    a = gpu.zeros((8,), np.float32)
+    guard.float_range(a, 0, 2)
+    addr = guard._address(a)
+    assert guard._float_range(a, 8) == (0, 2)
+    del a
+    gc.collect()
+    reused = types.SimpleNamespace(int_ptr=addr)  # what the next buffer at that address looks like here
+    assert guard._float_range(reused, 8) == (0, 8)
+
+
 def test_guard_reads_written_buffers_from_the_signature():
     """Written arguments are the non-const __global pointers (the rw_ ones); element types are read."""
     src = (SHADER_DIR / "amortized" / "update.cl").read_text()

@@ -404,12 +404,6 @@ FM_INLINE void litL(const MaterialL* m, floatL nwx, floatL nwy, floatL nwz, cons
     rgb[1] = LN(nz_clamp01)(m->ag * ambient + light_color.y * (m->ag * diff + spec));
     rgb[2] = LN(nz_clamp01)(m->ab * ambient + light_color.z * (m->ab * diff + spec));
 }
-// The world point of LANES object-space points of one object (g_affine3's order: rows m[0..2]).
-FM_INLINE void affineL(__global const float4* m, floatL x, floatL y, floatL z, floatL* wx, floatL* wy, floatL* wz) {
-    *wx = m[0].x * x + m[0].y * y + m[0].z * z + m[0].w * 1.0f;
-    *wy = m[1].x * x + m[1].y * y + m[1].z * z + m[1].w * 1.0f;
-    *wz = m[2].x * x + m[2].y * y + m[2].z * z + m[2].w * 1.0f;
-}
 #pragma OPENCL FP_CONTRACT ON
 
 // L_t of a buffer's reconstructed static layer v (v[0..2] albedo, v[4..6] the mean of the bumped
@@ -442,23 +436,6 @@ FM_INLINE void relightL(const LightCtx* c, const floatL* v, floatL* rgb, uint ok
 #endif
 }
 #endif
-
-// {{{ frame.cl's per-pixel transforms with dot() written out (dot is a library call on PoCL),
-// in the same order of operations: the same bits (step 3's lighting context).
-
-#pragma OPENCL FP_CONTRACT OFF
-FM_INLINE float g_dot3(float3 a, float3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-FM_INLINE float g_dot4(float4 a, float4 b) { return a.x * b.x + a.y * b.y + a.z * b.z + a.w * b.w; }
-FM_INLINE floatL g_dotL(floatL ax, floatL ay, floatL az, floatL bx, floatL by, floatL bz) {
-    return ax * bx + ay * by + az * bz;
-}
-#pragma OPENCL FP_CONTRACT ON
-
-FM_INLINE float3 g_affine3(__global const float4* m, float3 p) {
-    float4 ph = (float4)(p, 1.0f);
-    return (float3)(g_dot4(m[0], ph), g_dot4(m[1], ph), g_dot4(m[2], ph));
-}
-// }}}
 
 // {{{ the per-pixel setup, LANES pixels at a time
 
@@ -596,10 +573,85 @@ typedef struct {
 typedef struct {
     VL pc[K], pq[K];
     floatL r[K];
-    VL lp;                  // x_c in object space (frame t): step 3's lighting (RELIGHT)
     floatL vx, vy, n_prev;  // fractional velocity since t-1, N_{t-1}[pi_{t-1}(x_c)] (0: off-screen)
     floatL dq;              // depth_view at x_q
+#ifdef RELIGHT
+    LightCtx light;         // step 3's lighting at x_c
+#endif
 } Setup;
+
+#ifdef RELIGHT
+#pragma OPENCL FP_CONTRACT OFF
+// map_affine and vl_dot in pass "shade"'s order of operations, contraction off: step 3 lights the
+// world point shade would light there, to the bit.
+FM_INLINE VL map_affine_exact(const Map34* M, VL p) {
+    VL r;
+    r.x = MAP_E(M, 0) * p.x + MAP_E(M, 1) * p.y + MAP_E(M, 2) * p.z + MAP_E(M, 3) * 1.0f;
+    r.y = MAP_E(M, 4) * p.x + MAP_E(M, 5) * p.y + MAP_E(M, 6) * p.z + MAP_E(M, 7) * 1.0f;
+    r.z = MAP_E(M, 8) * p.x + MAP_E(M, 9) * p.y + MAP_E(M, 10) * p.z + MAP_E(M, 11) * 1.0f;
+    return r;
+}
+FM_INLINE floatL vl_dot_exact(VL a, VL b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+#pragma OPENCL FP_CONTRACT ON
+
+// Step 3's lighting context: the world point at x_c (lp, object space), the object's world->object
+// rows (the normal's map), its material exponent, the side of the surface the camera sees (as pass
+// "shade", from the sample's normal n), and the light and half vectors there.
+FM_INLINE void light_context(LightCtx* c, const Map34* M, const Map34* Inv, VL lp, VL n, const IL* obj, int uniform,
+                             __global const float4* fr_now, __global const float* r_shininess,
+                             __global const int* r_material, __global const float* r_params,
+                             __global const float4* r_sample_static, int width, int xb, int y) {
+    float3 eye = fr_now[FR_EYE].xyz;
+    VL pw = map_affine_exact(M, lp);
+    c->px = pw.x; c->py = pw.y; c->pz = pw.z;
+#pragma unroll
+    for (int r = 0; r < 3; ++r) {
+#pragma unroll
+        for (int q = 0; q < 3; ++q) c->inv[3 * r + q] = MAP_E(Inv, 4 * r + q);
+    }
+    VL ng = map_linear_t(Inv, n), to_eye = {eye.x - pw.x, eye.y - pw.y, eye.z - pw.z};
+    c->flip = vl_dot_exact(ng, to_eye) < 0.0f ? (floatL)(-1.0f) : (floatL)(1.0f);
+    if (uniform) {
+        c->shininess = (floatL)(r_shininess[obj->s[0]]);
+#ifdef MT_USER_LIGHTING
+        c->kind = (intL)(r_material[obj->s[0]]); c->off = (intL)(8 * obj->s[0]);
+#endif
+    } else {
+        FL sh;
+#ifdef MT_USER_LIGHTING
+        IL uk, uo;
+#endif
+#pragma unroll
+        for (int l = 0; l < LANES; ++l) {
+            sh.s[l] = r_shininess[obj->s[l]];
+#ifdef MT_USER_LIGHTING
+            uk.s[l] = r_material[obj->s[l]]; uo.s[l] = 8 * obj->s[l];
+#endif
+        }
+        c->shininess = sh.v;
+#ifdef MT_USER_LIGHTING
+        c->kind = uk.v; c->off = uo.v;
+#endif
+    }
+#ifdef MT_USER_LIGHTING
+    c->prm = r_params;
+#endif
+    c->eye = eye; c->light = fr_now[FR_LIGHT].xyz;
+    float4 lcw = fr_now[FR_LIGHT_COLOR];
+    c->light_color = lcw.xyz; c->ambient = lcw.w;
+    light_dirsL(c->px, c->py, c->pz, eye, c->light, c->l, c->h);
+#ifdef NATIVE
+    FL sn[4];  // the frame's own sample's bumped normal and ks (the dynamic layer at native resolution)
+#pragma unroll
+    for (int l = 0; l < LANES; ++l) {
+        float4 q = r_sample_static[2 * (y * width + fm_imin(xb + l, width - 1)) + 1];
+        sn[0].s[l] = q.x; sn[1].s[l] = q.y; sn[2].s[l] = q.z; sn[3].s[l] = q.w;
+    }
+#pragma unroll
+    for (int q = 0; q < 4; ++q) c->sample_n[q] = sn[q].v;
+#endif
+}
+#endif
 
 // The per-pixel setup (§5.1): x_c = p + 1/2 and x_q = x_c + phi_i (DERIVED: on the sample's tangent
 // plane), the surface tangents at x_c, and per buffer k the reprojection pi_{tau_k} (eq. 14), its
@@ -607,7 +659,9 @@ typedef struct {
 // each call): every lane sees one object, whose maps are then scalars.
 FM_INLINE void pixel_setup(Setup* st, const Surfaces* sf, int uniform, __global const float4* fr_now,
                            __global const float4* fr_prev, __global const float4* r_lanes,
-                           __global const uchar* r_n_prev, int width, int height, int xb, int y, float phx, float phy) {
+                           __global const uchar* r_n_prev, int width, int height, int xb, int y, float phx, float phy,
+                           __global const float* r_shininess, __global const int* r_material,
+                           __global const float* r_params, __global const float4* r_sample_static) {
     Map34 M, Inv;  // object->world, world->object (frame t)
     load_map(&M, fr_now + FR_OBJ, FR_OBJ_STRIDE, &sf->obj, uniform);
     load_map(&Inv, fr_now + FR_OBJ + 3, FR_OBJ_STRIDE, &sf->obj, uniform);
@@ -637,7 +691,10 @@ FM_INLINE void pixel_setup(Setup* st, const Surfaces* sf, int uniform, __global 
     Pq = sf->q;
     st->dq = sf->q_depth;
 #endif
-    st->lp = Pc;
+#ifdef RELIGHT
+    light_context(&st->light, &M, &Inv, Pc, sf->n, &sf->obj, uniform, fr_now, r_shininess, r_material, r_params,
+                  r_sample_static, width, xb, y);
+#endif
     // Surface tangents at x_c (frame.cl SURFACE_TANGENTS).
     VL t_x, t_y;
     {
@@ -759,86 +816,19 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
 
     Setup st;
     if (uniform)
-        pixel_setup(&st, &sf, 1, fr_now, fr_prev, r_lanes, r_n_prev, width, height, xb, y, phx, phy);
+        pixel_setup(&st, &sf, 1, fr_now, fr_prev, r_lanes, r_n_prev, width, height, xb, y, phx, phy,
+                    r_shininess, r_material, r_params, r_sample_static);
     else if (c_on | q_on)  // object edges
-        pixel_setup(&st, &sf, 0, fr_now, fr_prev, r_lanes, r_n_prev, width, height, xb, y, phx, phy);
-    else {  // background only: nothing to reproject (step 2 and 3 skip these lanes)
+        pixel_setup(&st, &sf, 0, fr_now, fr_prev, r_lanes, r_n_prev, width, height, xb, y, phx, phy,
+                    r_shininess, r_material, r_params, r_sample_static);
+    else  // background only: nothing to reproject (step 2 and 3 skip these lanes)
         st.vx = st.vy = st.n_prev = st.dq = (floatL)(0.0f);
-        st.lp = sf.p;
-    }
 #ifdef RELIGHT
-    FL lpx, lpy, lpz;  // the object-space point at x_c, for the lighting of step 3
-    lpx.v = st.lp.x; lpy.v = st.lp.y; lpz.v = st.lp.z;
-#endif
-
-#ifdef RELIGHT
-    // Step 3 lights each buffer's static layer at frame t: the pixel's world point, its object's
-    // normal map and material exponent, and the side of the surface the camera sees.
-    LightCtx lctx;
-    const LightCtx* step3 = &lctx;
-    {
-        FL wx, wy, wz, fl, sh, iv[9];
-#ifdef MT_USER_LIGHTING
-        IL uk, uo;
-#endif
-        float3 eye = fr_now[FR_EYE].xyz;
-        if (uniform) {  // one object: its matrices are scalars
-            __global const float4* m = fr_now + FR_OBJ + FR_OBJ_STRIDE * o0;
-            __global const float4* inv = m + 3;
-            affineL(m, lpx.v, lpy.v, lpz.v, &wx.v, &wy.v, &wz.v);
-#pragma unroll
-            for (int r = 0; r < 3; ++r) { iv[3 * r].v = inv[r].x; iv[3 * r + 1].v = inv[r].y; iv[3 * r + 2].v = inv[r].z; }
-            floatL ngx = inv[0].x * nx.v + inv[1].x * ny.v + inv[2].x * nz.v;
-            floatL ngy = inv[0].y * nx.v + inv[1].y * ny.v + inv[2].y * nz.v;
-            floatL ngz = inv[0].z * nx.v + inv[1].z * ny.v + inv[2].z * nz.v;
-            fl.v = g_dotL(ngx, ngy, ngz, eye.x - wx.v, eye.y - wy.v, eye.z - wz.v) < 0.0f ? (floatL)(-1.0f)
-                                                                                          : (floatL)(1.0f);
-            sh.v = r_shininess[o0];
-#ifdef MT_USER_LIGHTING
-            uk.v = (intL)(r_material[o0]); uo.v = (intL)(8 * o0);
-#endif
-        } else
-#pragma unroll
-        for (int j = 0; j < LANES; ++j) {
-            int o = (int)sw.s[j], os = o < 0 ? 0 : o;
-            __global const float4* m = fr_now + FR_OBJ + FR_OBJ_STRIDE * os;
-            __global const float4* inv = m + 3;
-            float3 pw = g_affine3(m, (float3)(lpx.s[j], lpy.s[j], lpz.s[j]));
-            wx.s[j] = pw.x; wy.s[j] = pw.y; wz.s[j] = pw.z;
-#pragma unroll
-            for (int r = 0; r < 3; ++r) { iv[3 * r].s[j] = inv[r].x; iv[3 * r + 1].s[j] = inv[r].y; iv[3 * r + 2].s[j] = inv[r].z; }
-            float3 ng = inv[0].xyz * nx.s[j] + inv[1].xyz * ny.s[j] + inv[2].xyz * nz.s[j];
-            fl.s[j] = g_dot3(ng, eye - pw) < 0.0f ? -1.0f : 1.0f;
-            sh.s[j] = r_shininess[os];
-#ifdef MT_USER_LIGHTING
-            uk.s[j] = r_material[os]; uo.s[j] = 8 * os;
-#endif
-        }
-        lctx.px = wx.v; lctx.py = wy.v; lctx.pz = wz.v;
-#pragma unroll
-        for (int e = 0; e < 9; ++e) lctx.inv[e] = iv[e].v;
-        lctx.flip = fl.v; lctx.shininess = sh.v;
-#ifdef MT_USER_LIGHTING
-        lctx.kind = uk.v; lctx.off = uo.v; lctx.prm = r_params;
-#endif
-        lctx.eye = eye; lctx.light = fr_now[FR_LIGHT].xyz;
-        float4 lcw = fr_now[FR_LIGHT_COLOR];
-        lctx.light_color = lcw.xyz; lctx.ambient = lcw.w;
-        light_dirsL(lctx.px, lctx.py, lctx.pz, eye, lctx.light, lctx.l, lctx.h);
-#ifdef NATIVE
-        FL sn[4];
-#pragma unroll
-        for (int j = 0; j < LANES; ++j) {
-            float4 q = r_sample_static[2 * (y * width + fm_imin(xb + j, width - 1)) + 1];
-            sn[0].s[j] = q.x; sn[1].s[j] = q.y; sn[2].s[j] = q.z; sn[3].s[j] = q.w;
-        }
-#pragma unroll
-        for (int c = 0; c < 4; ++c) lctx.sample_n[c] = sn[c].v;
-#endif
-    }
+    const LightCtx* step3 = &st.light;  // step 3 lights each buffer's static layer at frame t
 #else
     const LightCtx* step3 = 0;
 #endif
+
     floatL f_acc[4], b_acc[4 * NPLANES];  // rgb, w of the LANES pixels (RELIGHT: b~'s second plane in 4..7)
 #pragma unroll
     for (int c = 0; c < 4; ++c) f_acc[c] = (floatL)(0.0f);
