@@ -837,6 +837,9 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     FL vx, vy, np, dq;  // (lanes of no surface: 0)
     vx.v = st.vx; vy.v = st.vy; np.v = st.n_prev; dq.v = st.dq;
     FL fa[4], ba_[4 * NPLANES];
+    // Steps 2 and 3 per buffer k (§5.1): f~(x_c) with radius 2 r_k (eq. 20's sums; RELIGHT: the static
+    // layer lit at frame t) and b~(x_q) with radius r_k (eq. 16-19); a buffer that fails x_c's frustum
+    // or depth test is one of §5.3's adaptive samples.
     uint ok_k[K];
 #pragma unroll
     for (int k = 0; k < K; ++k) {
@@ -852,6 +855,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     for (int c = 0; c < 4; ++c) fa[c].v = f_acc[c];
 #pragma unroll
     for (int c = 0; c < 4 * NPLANES; ++c) ba_[c].v = b_acc[c];
+    // Per pixel: b~ = sum w b / sum w (eq. 18), the failure mask, what "update" needs, e_0 (eq. 23).
 #pragma unroll
     for (int j = 0; j < LANES; ++j) {
         if (j >= nvalid) continue;
