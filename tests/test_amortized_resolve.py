@@ -63,17 +63,29 @@ def test_resolve_matches_reference(cl_gpu, name):
 
 
 def test_resolve_only_touches_unstable_pixels(gpu):
-    """edges = off gives the paper's output; resolve changes only pixels next to a failed buffer."""
+    """edges = off gives the paper's output; resolve changes only pixels next to a failed buffer or
+    on a silhouette (the 3×3 samples on more than one object), and it does change silhouette pixels
+    whose buffers all reprojected (at 96×72, where some are: at 48×36 nearly every silhouette pixel
+    is next to a failure)."""
     sc = _scene("teapot")
-    a = AmortizedSupersampling(Renderer(sc, W, H), seed=3)
-    b = AmortizedSupersampling(Renderer(sc, W, H), seed=3, edges="off")
+    w, h = 2 * W, 2 * H
+    a = AmortizedSupersampling(Renderer(sc, w, h), seed=3)
+    b = AmortizedSupersampling(Renderer(sc, w, h), seed=3, edges="off")
+    took_silhouette = 0
     for t in range(6):
         oa, ob = a.render(t), b.render(t)
-    fail = ob.maps["fail"] != 0
-    near = np.zeros_like(fail)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            near |= np.roll(np.roll(fail, dy, 0), dx, 1)
-    changed = np.any(oa.color != ob.color, axis=-1)
-    assert changed.any() and not (changed & ~near).any()
-    assert a.state_bytes() == b.state_bytes() + 6 * W * H  # the packed edge history
+        fail = ob.maps["fail"] != 0
+        obj = a.surface.p_obj.get()[:, 3].reshape(h, w).astype(int)
+        near = np.zeros_like(fail)
+        lo, hi = obj.copy(), obj.copy()
+        pad_f, pad_o = np.pad(fail, 1, mode="edge"), np.pad(obj, 1, mode="edge")
+        for dy in range(3):
+            for dx in range(3):
+                near |= pad_f[dy:dy + h, dx:dx + w]
+                lo, hi = np.minimum(lo, pad_o[dy:dy + h, dx:dx + w]), np.maximum(hi, pad_o[dy:dy + h, dx:dx + w])
+        silhouette = lo != hi
+        changed = np.any(oa.color != ob.color, axis=-1)
+        assert not (changed & ~(near | silhouette)).any(), t
+        took_silhouette += int((changed & silhouette & ~near).sum())
+    assert changed.any() and took_silhouette > 0, "no silhouette away from a failed buffer took the history"
+    assert a.state_bytes() == b.state_bytes() + 6 * w * h  # the packed edge history

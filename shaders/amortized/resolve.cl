@@ -1,7 +1,7 @@
 // Pass "resolve" (edges = resolve; beyond the paper): temporal accumulation at the pixels whose
 // subpixel buffers fail to reproject, where amortized supersampling has only the frame's own 1-5
-// samples (§5.3) and silhouettes would flicker like 2×2 supersampling (the paper's §8: "extending
-// our algorithm to allow supersampling geometry silhouettes"). A history of the method's output,
+// samples (§5.3), and at silhouettes, which would flicker like 2×2 supersampling (the paper's §8:
+// "extending our algorithm to allow supersampling geometry silhouettes"). A history of the method's output,
 // clipped to the 3×3 neighbourhood of this frame's outputs as TAA does (Karis 2014; Salvi 2016's
 // variance box, within the min/max box), is blended in there; elsewhere the output is left as it is
 // and only written to the history. The history follows the front-most surface of the 3×3 samples
@@ -22,8 +22,8 @@
 //        3×3 samples' depths, not one depth; the colour clip rejects the rest.
 // Global size (ceil(width / LANES), height): one work-item does LANES consecutive pixels of a row
 // (common/lanes.cl: 1 on a GPU, 8 on PoCL). The unstable test is a bit mask over the
-// 3×(LANES + 2) fail bytes around them; only unstable pixels (a few per cent: silhouettes) run the
-// per-pixel history path, the rest copy f_t and write the history.
+// 3×(LANES + 2) fail bytes and sample objects around them; only unstable pixels (a few per cent:
+// silhouettes) run the per-pixel history path, the rest copy f_t and write the history.
 
 #include "common/frame.cl"
 #include "common/fetch.cl"
@@ -151,24 +151,36 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_fai
     int xb = get_global_id(0) * LANES, y = get_global_id(1);
     if (xb >= width) return;
     int nvalid = min(LANES, width - xb);
-    // Unstable (a buffer of this pixel or of a neighbour failed: silhouettes, disocclusion), as
-    // bits: column xb - 1 + c (clamped) in bit c of `cols`, lane j sees bits j..j + 2.
+    // Unstable: a buffer of this pixel or of a neighbour failed (disocclusion, silhouettes), or the
+    // 3×3 samples lie on more than one object (a silhouette whose buffers all reprojected: there
+    // the frame's output is close to one coverage sample). As bits: column xb - 1 + c (clamped) in
+    // bit c of `cols`, lane j sees bits j..j + 2; the columns' object ranges in omin, omax.
     uint cols = 0u;
+    int omin[LANES + 2], omax[LANES + 2];
     if (have_history) {
         int y0 = y > 0 ? y - 1 : 0, y2 = y < height - 1 ? y + 1 : height - 1;
+#pragma unroll
         for (int c = 0; c < LANES + 2; ++c) {
             int x = xb - 1 + c;
             x = x < 0 ? 0 : (x > width - 1 ? width - 1 : x);
             uint any = r_fail[y0 * width + x] | r_fail[y * width + x] | r_fail[y2 * width + x];
             cols |= (any != 0u ? 1u : 0u) << c;
+            int a = (int)r_p_sample[y0 * width + x].w, b = (int)r_p_sample[y * width + x].w;
+            int d = (int)r_p_sample[y2 * width + x].w;
+            omin[c] = min(a, min(b, d));
+            omax[c] = max(a, max(b, d));
         }
     }
-    for (int j = 0; j < nvalid; ++j) {
+#pragma unroll
+    for (int j = 0; j < LANES; ++j) {
+        if (j >= nvalid) continue;
         int x = xb + j, p = y * width + x;
         float3 f = (float3)(r_color[3 * p], r_color[3 * p + 1], r_color[3 * p + 2]);
         float4 P = r_p_sample[p];
         float3 out = f;
-        if ((cols >> j) & 7u)
+        int silhouette = have_history && min(omin[j], min(omin[j + 1], omin[j + 2])) !=
+                                         max(omax[j], max(omax[j + 1], omax[j + 2]));
+        if (((cols >> j) & 7u) || silhouette)
             out = resolve_px(r_color, r_p_sample, r_n_sample, r_frame_now, r_frame_prev, r_history, width, height,
                              beta, depth_tol, x, y, f, P);
         ((__global uint*)rw_history)[p] = pack_rgb(out);

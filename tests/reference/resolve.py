@@ -2,7 +2,8 @@
 history of amortized supersampling, in float64.
 
 Per pixel p with centre x_c:
-  unstable   some buffer of p or of a 3×3 neighbour failed step 3 (fail != 0)
+  unstable   some buffer of p or of a 3×3 neighbour failed step 3 (fail != 0), or the 3×3 samples
+             are not all on one object (a silhouette: object indices, background −1, differ)
   front      the front-most sample of the 3×3 (least depth_view among those on an object; on a
              tie the pixel's own, then the first row by row); the pixel's own if none is nearer
   x_prev     the front sample point's screen position at t−1 plus (x_c − its position at t); if
@@ -70,6 +71,8 @@ def resolve(color: np.ndarray, fail: np.ndarray, p_sample: np.ndarray, n_sample:
     ys, xs = np.divmod(np.arange(n), width)
     xc = np.stack([xs + 0.5, ys + 0.5], axis=1)
     unstable = _box((np.asarray(fail) != 0).astype(np.float64)[:, None], width, height, np.maximum)[:, 0] > 0
+    ids = obj.astype(np.float64)[:, None]  # a silhouette: the 3×3 samples on more than one object (or background)
+    unstable |= _box(ids, width, height, np.minimum)[:, 0] != _box(ids, width, height, np.maximum)[:, 0]
     # The front-most sample of the 3×3: depths as stored (float32), misses never chosen; the pixel
     # itself first, so argmin's first minimum is the kernel's strict "<" scan.
     ds32 = np.where(obj >= 0, np.asarray(n_sample, np.float32)[:, 3], np.float32(np.inf))
