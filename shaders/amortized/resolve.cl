@@ -12,6 +12,8 @@
 //        r_fail      uchar   bit k: buffer k failed step 3 (pass "gather")
 //        r_p_sample, r_n_sample  float4  the frame's sample surface (w of p = object, -1 background;
 //                    w of n = depth_view)
+//        r_owner     int     the object of each frame-record object or slot (a deforming mesh's
+//                    triangles are slots of one object: not silhouettes between them)
 //        r_frame_now, r_frame_prev  frame records of t and t-1
 //        r_history   6 B/px: last frame's resolved output (uint: unorm r 11, g 11, b 10 bits), then
 //                    its sample's depth_view (half; DEPTH_MAX: background; 0: never written)
@@ -143,8 +145,12 @@ inline float3 resolve_px(__global const float* r_color, __global const float4* r
 }
 
 
+// The object a sample lies on (w of p: an object or a deforming mesh's triangle slot, -1 background).
+inline int owner_of(__global const int* r_owner, float w) { return w >= 0.0f ? r_owner[(int)w] : -1; }
+
 __kernel void resolve(__global const float* r_color, __global const uchar* r_fail,
-                      __global const float4* r_p_sample, __global const float4* r_n_sample,
+                      __global const float4* r_p_sample, __global const int* r_owner,
+                      __global const float4* r_n_sample,
                       __global const float4* r_frame_now, __global const float4* r_frame_prev,
                       __global const half* r_history, int width, int height, int have_history, float beta,
                       float depth_tol, __global half* rw_history, __global float* rw_color_out) {
@@ -165,8 +171,8 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_fai
             x = x < 0 ? 0 : (x > width - 1 ? width - 1 : x);
             uint any = r_fail[y0 * width + x] | r_fail[y * width + x] | r_fail[y2 * width + x];
             cols |= (any != 0u ? 1u : 0u) << c;
-            int a = (int)r_p_sample[y0 * width + x].w, b = (int)r_p_sample[y * width + x].w;
-            int d = (int)r_p_sample[y2 * width + x].w;
+            int a = owner_of(r_owner, r_p_sample[y0 * width + x].w), b = owner_of(r_owner, r_p_sample[y * width + x].w);
+            int d = owner_of(r_owner, r_p_sample[y2 * width + x].w);
             omin[c] = min(a, min(b, d));
             omax[c] = max(a, max(b, d));
         }

@@ -3,7 +3,8 @@ history of amortized supersampling, in float64.
 
 Per pixel p with centre x_c:
   unstable   some buffer of p or of a 3×3 neighbour failed step 3 (fail != 0), or the 3×3 samples
-             are not all on one object (a silhouette: object indices, background −1, differ)
+             are not all on one object (a silhouette: their objects, background −1, differ; a
+             deforming mesh's triangle slots count as its object)
   front      the front-most sample of the 3×3 (least depth_view among those on an object; on a
              tie the pixel's own, then the first row by row); the pixel's own if none is nearer
   x_prev     the front sample point's screen position at t−1 plus (x_c − its position at t); if
@@ -62,16 +63,19 @@ def _box(img: np.ndarray, width: int, height: int, fn) -> np.ndarray:
 
 def resolve(color: np.ndarray, fail: np.ndarray, p_sample: np.ndarray, n_sample: np.ndarray, frame_now: np.ndarray,
             frame_prev: np.ndarray, history: np.ndarray, width: int, height: int, have_history: bool, beta: float,
-            depth_tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            depth_tol: float, owner: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(output (n, 3), new history (n, 4) as stored and decoded (history: the same, `unpack_history`),
-    used (n,) bool: the history entered the output)."""
+    used (n,) bool: the history entered the output). `owner`: the object of each frame-record
+    object or deforming slot (Renderer.d_owner; the identity when None)."""
     n = width * height
     f = np.asarray(color, np.float64).reshape(n, 3)
     obj = np.asarray(p_sample)[:, 3].astype(np.int64)
     ys, xs = np.divmod(np.arange(n), width)
     xc = np.stack([xs + 0.5, ys + 0.5], axis=1)
     unstable = _box((np.asarray(fail) != 0).astype(np.float64)[:, None], width, height, np.maximum)[:, 0] > 0
-    ids = obj.astype(np.float64)[:, None]  # a silhouette: the 3×3 samples on more than one object (or background)
+    owner = np.arange(max(int(obj.max()) + 1, 1)) if owner is None else np.asarray(owner)
+    own = np.where(obj >= 0, owner[np.maximum(obj, 0)], -1)
+    ids = own.astype(np.float64)[:, None]  # a silhouette: the 3×3 samples on more than one object (or background)
     unstable |= _box(ids, width, height, np.minimum)[:, 0] != _box(ids, width, height, np.maximum)[:, 0]
     # The front-most sample of the 3×3: depths as stored (float32), misses never chosen; the pixel
     # itself first, so argmin's first minimum is the kernel's strict "<" scan.

@@ -1,4 +1,4 @@
-"""The renderer's side of deforming meshes (workbench/core/deform.py): per-slot materials, the slot
+"""The renderer's side of deforming meshes (workbench/core/deform.py): per-slot materials and owners, the slot
 bases, the frame's vertex normals on the device, the ray-cast scene rebuilt per frame, and pass
 "surface" in its deforming form (shaders/deform/surface.cl)."""
 
@@ -28,6 +28,7 @@ class DeformingSurfaces:
         r.d_material = g.to_device(np.asarray([o.info.id for o in objs], np.int32))
         r.d_params = g.to_device(np.concatenate([o.params for o in objs]).astype(np.float32))
         r.d_shininess = g.to_device(np.asarray([o.info.shininess for o in objs], np.float32))
+        r.d_owner = g.to_device(np.asarray(owner, np.int32))
         self.d_bases = g.to_device(self.bases)
         self.surface_pass = Pass(g, "deform/surface.cl", "surface_deform", r.defines, name="surface")
         self.vbase = np.cumsum([0] + [len(o.mesh.vertices) for o in sc.objects])

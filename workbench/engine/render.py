@@ -75,6 +75,9 @@ class Renderer:
         self.d_material = g.to_device(np.asarray([o.info.id for o in scene.objects], np.int32))
         self.d_params = g.to_device(np.concatenate([o.params for o in scene.objects]).astype(np.float32))
         self.d_shininess = g.to_device(np.asarray([o.info.shininess for o in scene.objects], np.float32))
+        # The object each frame-record object or slot belongs to (a deforming mesh's triangle slots
+        # are its own; deforming.py): the identity for a rigid scene.
+        self.d_owner = g.to_device(np.arange(len(scene.objects), dtype=np.int32))
         self.surface_pass = Pass(g, "surface.cl", "surface", self.defines)
         try:
             if scene.user_shaders:

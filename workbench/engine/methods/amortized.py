@@ -266,7 +266,8 @@ class AmortizedSupersampling(Method):
         if self.resolve:
             resolve = Pass(g, "amortized/resolve.cl", "resolve", defines)  # the edge history (beyond the paper)
             resolve((-(-w // g.lanes), h), r_color=self.color, r_fail=self.fail, r_p_sample=surf_s.p_obj,
-                    r_n_sample=surf_s.n_obj, r_frame_now=frames, r_frame_prev=r.frame(self.last_t if have else t),
+                    r_owner=r.d_owner, r_n_sample=surf_s.n_obj, r_frame_now=frames,
+                    r_frame_prev=r.frame(self.last_t if have else t),
                     r_history=self.history[0], width=w, height=h, have_history=have, beta=self.params["beta"],
                     depth_tol=self.params["depth_tol"], rw_history=self.history[1], rw_color_out=self.resolved)
             self.history.reverse()
