@@ -127,12 +127,12 @@ def float_range(buf: cla.Array, start: int, stop: int) -> None:
 
 
 def _float_range(buf: Any, size: int) -> tuple[int, int]:
-    entry = _FLOAT_RANGE.get(_address(buf))
+    addr = _address(buf)
+    entry = _FLOAT_RANGE.get(addr)
     if entry is None:
         return 0, size
-    owner = entry[0]()
-    if owner is None or _address(owner) != _address(buf):  # freed: the address is another buffer's now
-        del _FLOAT_RANGE[_address(buf)]
+    if entry[0]() is None:  # its array was freed: the address is another buffer's now
+        del _FLOAT_RANGE[addr]
         return 0, size
     return entry[1], entry[2]
 

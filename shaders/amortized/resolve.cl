@@ -1,10 +1,10 @@
 // Pass "resolve" (edges = resolve; beyond the paper): temporal accumulation at the pixels whose
 // subpixel buffers fail to reproject, where amortized supersampling has only the frame's own 1-5
 // samples (§5.3), and at silhouettes, which would flicker like 2×2 supersampling (the paper's §8:
-// "extending our algorithm to allow supersampling geometry silhouettes"). A history of the method's output,
-// clipped to the 3×3 neighbourhood of this frame's outputs as TAA does (Karis 2014; Salvi 2016's
-// variance box, within the min/max box), is blended in there; elsewhere the output is left as it is
-// and only written to the history. The history follows the front-most surface of the 3×3 samples
+// "extending our algorithm to allow supersampling geometry silhouettes"). A history of the
+// method's output, clipped to the 3×3 neighbourhood of this frame's outputs as TAA does (Karis
+// 2014; Salvi 2016's variance box, within the min/max box), is blended in there; elsewhere the
+// output is left as it is and only written to the history. The history follows the front-most surface of the 3×3 samples
 // (Karis's velocity dilation): a silhouette moves with its occluder, not with the surface that
 // happens to lie under this pixel's sample.
 //
@@ -171,10 +171,11 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_fai
             x = x < 0 ? 0 : (x > width - 1 ? width - 1 : x);
             uint any = r_fail[y0 * width + x] | r_fail[y * width + x] | r_fail[y2 * width + x];
             cols |= (any != 0u ? 1u : 0u) << c;
-            int a = owner_of(r_owner, r_p_sample[y0 * width + x].w), b = owner_of(r_owner, r_p_sample[y * width + x].w);
-            int d = owner_of(r_owner, r_p_sample[y2 * width + x].w);
-            omin[c] = min(a, min(b, d));
-            omax[c] = max(a, max(b, d));
+            int o0 = owner_of(r_owner, r_p_sample[y0 * width + x].w);
+            int o1 = owner_of(r_owner, r_p_sample[y * width + x].w);
+            int o2 = owner_of(r_owner, r_p_sample[y2 * width + x].w);
+            omin[c] = min(o0, min(o1, o2));
+            omax[c] = max(o0, max(o1, o2));
         }
     }
 #pragma unroll
