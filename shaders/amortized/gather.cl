@@ -840,8 +840,10 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     // Steps 2 and 3 per buffer k (§5.1): f~(x_c) with radius 2 r_k (eq. 20's sums; RELIGHT: the static
     // layer lit at frame t) and b~(x_q) with radius r_k (eq. 16-19); a buffer that fails x_c's frustum
     // or depth test is one of §5.3's adaptive samples.
+    // Not unrolled (unroll 1): the four bodies unrolled keep every buffer's values live at once, and
+    // the spills made the pass 25 % slower on PoCL (AVX2).
     uint ok_k[K];
-#pragma unroll
+#pragma unroll 1
     for (int k = 0; k < K; ++k) {
         ok_k[k] = 0;
         if (!(has_buffer & (1 << k)) || !(c_on | q_on)) continue;
