@@ -178,7 +178,8 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_fai
             omax[c] = max(o0, max(o1, o2));
         }
     }
-#pragma unroll
+    // Not unrolled: the history path (resolve_px) is then compiled once, not LANES times.
+#pragma unroll 1
     for (int j = 0; j < LANES; ++j) {
         if (j >= nvalid) continue;
         int x = xb + j, p = y * width + x;
