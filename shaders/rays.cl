@@ -89,7 +89,12 @@ inline void sample_position(intL pix, intL k, uintL w_u1, uintL w_u2, float sigm
     floatL c;
     floatL s = sincos(6.2831853071795865f * u2, &c);
     floatL phx = PHI_X(k), phy = PHI_Y(k);
-    intL py = pix / width, px = pix - py * width;
+    // py = pix / width without a vector integer division (8 scalar divisions on a CPU): a float
+    // quotient corrected by one step either way, exact for pix < 2^24.
+    intL py = convert_intL(convert_floatL(pix) * (1.0f / (float)width));
+    py = py * width > pix ? py - 1 : py;
+    py = (py + 1) * width <= pix ? py + 1 : py;
+    intL px = pix - py * width;
     *x = convert_floatL(px) + 0.5f + phx + radius * c;
     *y = convert_floatL(py) + 0.5f + phy + radius * s;
 }
