@@ -92,11 +92,12 @@ ok = worst <= 0.05 and (a["lanes"], b["lanes"]) == (1, 8)
 print(f"device-check: lanes 1 vs 8: largest PSNR difference {worst:.4f} dB ({'OK' if ok else 'FAIL'})")
 EOF
 
-# 3. the profile at full size on the device, and PoCL beside it (same command, same session)
-step profile 150 .venv/bin/workbench bench sessions/brick_pan.toml --profile --size "$size" --frames "$frames" \
+# 3. the profile at full size on the device, and PoCL beside it (same command, same session; one
+#    run each, --repeats 1, to stay within the 8 minutes)
+step profile 150 .venv/bin/workbench bench sessions/brick_pan.toml --profile --repeats 1 --size "$size" --frames "$frames" \
   --device "$device" --quiet --out "$out/profile"
 if [ "$pocl_frames" -gt 0 ]; then
-  step profile_pocl 120 .venv/bin/workbench bench sessions/brick_pan.toml --profile --size "$size" \
+  step profile_pocl 120 .venv/bin/workbench bench sessions/brick_pan.toml --profile --repeats 1 --size "$size" \
     --frames "$pocl_frames" --device "$pocl" --quiet --out "$out/profile_pocl"
 fi
 for f in "$out"/profile*/profile.md; do

@@ -220,6 +220,42 @@ def test_profile_command(tmp_path, capsys, gpu):
         assert [r["method"] for r in csv.DictReader(fh)] == ["noaa", "ss4", "amortized"]
 
 
+def test_profile_repeats_are_interleaved_runs_and_medians_of_their_medians(monkeypatch, gpu):
+    """--profile --repeats R runs every method's frames R times and reports, per method and pass, the
+    median over the runs of each run's median (it ran once whatever --repeats said)."""
+    from workbench.engine.loop import Rendered
+    from workbench.engine.methods.base import FrameOutput
+
+    s = load(BRICK_PAN)
+    s.size, s.frames = (16, 12), 3
+    # Each run's ms per frame; the median of the runs' medians (2, 11, 20 -> 11) is not the median
+    # of all nine (10): the two ways of pooling are told apart. amortized: the same + 100.
+    table = [[1.0, 2.0, 3.0], [10.0, 11.0, 12.0], [4.0, 20.0, 21.0]]
+    calls: list[tuple[str, int]] = []
+    seen = {"noaa": 0, "amortized": 0}
+
+    def fake_loop(methods, jobs):
+        for key, t in jobs:
+            n = seen[key]
+            seen[key] += 1
+            ms = table[n // 3][n % 3] + (100.0 if key == "amortized" else 0.0)
+            calls.append((key, t))
+            out = FrameOutput(color=np.zeros((12, 16, 3), np.float32), evals=np.ones((12, 16)), rays_per_pixel=1.0,
+                              ms={"shade": ms, "gather": 2 * ms})
+            yield Rendered(key, t, out, ms)
+
+    monkeypatch.setattr(bench, "loop_frames", fake_loop)
+    rows = bench.profile_frames(s, ("noaa", "amortized"), progress=False, repeats=3)
+    frames = list(s.frame_range)
+    assert len(calls) == 3 * 2 * len(frames) and [t for k, t in calls if k == "noaa"] == frames * 3
+    by = {r["method"]: r for r in rows}
+    for k, base in (("noaa", 0.0), ("amortized", 100.0)):
+        assert by[k]["repeats"] == 3
+        assert by[k]["ms_per_frame"] == pytest.approx(3 * (11.0 + base))  # shade + gather = 3 ms
+        assert by[k]["ms_gather"] == pytest.approx(2 * (11.0 + base))
+    assert by["amortized"]["ms_vs_noaa"] == pytest.approx(by["amortized"]["ms_per_frame"] / by["noaa"]["ms_per_frame"])
+
+
 def test_bad_repeats(tmp_path, capsys):
     """--repeats 0 is bad input: one line naming the option, exit 2, nothing written."""
     out = tmp_path / "out"

@@ -248,7 +248,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         items.append((Path(target).stem, s))
     _open_device(args)
     if args.profile:
-        print(profile(items, out, progress=not args.quiet))
+        print(profile(items, out, progress=not args.quiet, repeats=args.repeats))
         print(f"wrote {out}/profile.md and profile.csv")
         return 0
     from workbench.scale.distributed import client_for

@@ -558,31 +558,43 @@ def bench(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool = T
 
 
 def profile_frames(session: Session, keys: tuple[str, ...] = ("noaa", "ss4", "amortized"), frames: int | None = None,
-                   progress: bool = True) -> list[dict[str, Any]]:
+                   progress: bool = True, repeats: int = 1) -> list[dict[str, Any]]:
     """Per-pass medians of `keys` at the session's parameters over its frames, no ground truth:
-    the same alternating loop as `run` (warm-up frame, then reset), timing only."""
+    the same alternating loop as `run` (warm-up frame, then reset), timing only. With `repeats`
+    the loop runs that many times (every method reset before each) and each figure is the median
+    over the runs of its per-run median, as `bench` reports its settings' cost."""
     from workbench.engine.render import Renderer
 
     w, h = session.size
     r = Renderer(session.scene, w, h)
     methods = {k: make_method(k, r, session.params.get(k), seed=session.seed) for k in keys}
     warm_up(methods, session.start)
-    per: dict[str, list[tuple[float, float, dict[str, float], float]]] = {k: [] for k in keys}
     frame_range = list(session.frame_range)[: frames or None]
-    for job in loop_frames(methods, alternating(list(keys), frame_range)):
-        out = job.out
-        per[job.label].append((out.ms_total, job.wall_ms, out.ms, float(out.evals.mean())))
-        if progress:
-            print(f"profile frame {job.frame}", file=sys.stderr, end="\r")
+    runs: list[dict[str, list[tuple[float, float, dict[str, float], float]]]] = []
+    for rep in range(repeats):
+        if rep:
+            for m in methods.values():
+                m.reset()
+        per: dict[str, list[tuple[float, float, dict[str, float], float]]] = {k: [] for k in keys}
+        for job in loop_frames(methods, alternating(list(keys), frame_range)):
+            out = job.out
+            per[job.label].append((out.ms_total, job.wall_ms, out.ms, float(out.evals.mean())))
+            if progress:
+                print(f"profile run {rep + 1} of {repeats}, frame {job.frame}", file=sys.stderr, end="\r")
+        runs.append(per)
+
+    def med(k: str, f) -> float:  # the median over runs of the per-run median
+        return statistics.median(statistics.median(f(x) for x in per[k]) for per in runs)
+
     rows = []
     for k in keys:
-        v = per[k]
-        row: dict[str, Any] = {"session": session.name or "session", "method": k, "key": k,
-                               "ms_per_frame": statistics.median(x[0] for x in v),
-                               "wall_ms_per_frame": statistics.median(x[1] for x in v),
-                               "evals_per_pixel": statistics.fmean(x[3] for x in v)}
-        for p in sorted({p for x in v for p in x[2]}, key=lambda p: PASS_ORDER.index(p) if p in PASS_ORDER else 99):
-            row[f"ms_{p}"] = statistics.median(x[2].get(p, 0.0) for x in v)
+        row: dict[str, Any] = {"session": session.name or "session", "method": k, "key": k, "repeats": repeats,
+                               "ms_per_frame": med(k, lambda x: x[0]),
+                               "wall_ms_per_frame": med(k, lambda x: x[1]),
+                               "evals_per_pixel": statistics.fmean(x[3] for x in runs[0][k])}
+        names = {p for per in runs for x in per[k] for p in x[2]}
+        for p in sorted(names, key=lambda p: PASS_ORDER.index(p) if p in PASS_ORDER else 99):
+            row[f"ms_{p}"] = med(k, lambda x, p=p: x[2].get(p, 0.0))
         rows.append(row)
     by = {r["method"]: r for r in rows}
     for row in rows:
@@ -593,14 +605,15 @@ def profile_frames(session: Session, keys: tuple[str, ...] = ("noaa", "ss4", "am
 
 
 def profile(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool = True,
-            frames: int | None = None) -> str:
-    """`workbench bench --profile`: the per-pass profile and the shader rate, no ground truth."""
+            frames: int | None = None, repeats: int = 1) -> str:
+    """`workbench bench --profile`: the per-pass profile and the shader rate, no ground truth;
+    `repeats` interleaved runs of each session's frames (ms: medians over the runs of per-run medians)."""
     from workbench.experiments.kernel_rate import shader_rate
 
     rows, parts = [], []
     for name, s in sessions:
         keys = tuple(k for k in ("noaa", "ss4", "amortized") if k in s.methods or k in ("noaa", "ss4"))
-        srows = profile_frames(s, keys, frames, progress)
+        srows = profile_frames(s, keys, frames, progress, repeats)
         for r in srows:
             r["session"] = name
         rows += srows
@@ -613,7 +626,7 @@ def profile(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool =
         parts.append(pass_table(srows))
         if ratio:
             parts.append(f"amortized: {ratio[0]['ms_vs_noaa']:.2f}× noaa, 1/{1 / ratio[0]['ms_vs_ss4']:.1f} of ss4 "
-                         "(sums of passes).\n")
+                         f"(sums of passes; medians of {repeats} interleaved run{'s' if repeats > 1 else ''}).\n")
         parts.append("Shader evaluation rate:\n\n" + rate_markdown(shader_rate(s, srows)))
     from workbench.engine.devices import describe
 
