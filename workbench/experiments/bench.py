@@ -195,6 +195,11 @@ def _fmean(v: list[float | None]) -> float | None:
     return float(statistics.fmean(v)) if v else None
 
 
+def run_median(runs: list[list[Any]], value: Any) -> float:
+    """The median over runs of each run's median of value(item): how cost is reported over repeats."""
+    return statistics.median(statistics.median(value(x) for x in run) for run in runs)
+
+
 def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
     """One row per setting: quality from the first run, cost as medians over runs of per-run medians."""
     w, h = sb.session.size
@@ -204,7 +209,6 @@ def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
         per_run = [[r for r in res.rows if r.method == s.label] for res in sb.runs]
         first = per_run[0]
         ms_runs = [statistics.median(r.ms for r in rr) for rr in per_run]
-        wall_runs = [statistics.median(r.wall_ms for r in rr) for rr in per_run]
         dev = max((res.device_bytes[s.label] for res in sb.runs if s.label in res.device_bytes), default=None)
         passes = sorted({p for rr in per_run for r in rr for p in r.passes},
                         key=lambda p: (PASS_ORDER.index(p) if p in PASS_ORDER else len(PASS_ORDER), p))
@@ -219,7 +223,7 @@ def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
             "temporal_error": _fmean([r.temporal_error for r in first]),
             "lag_frames": _fmean([r.lag_frames for r in first]),
             "ms_per_frame": statistics.median(ms_runs), "ms_min_run": min(ms_runs), "ms_max_run": max(ms_runs),
-            "wall_ms_per_frame": statistics.median(wall_runs),
+            "wall_ms_per_frame": run_median(per_run, lambda r: r.wall_ms),
             "evals_per_pixel": statistics.fmean(r.evals_mean for r in first),
             "evals_per_pixel_max": max(r.evals_max for r in first),
             "rays_per_pixel": statistics.fmean(r.rays_per_pixel for r in first),
@@ -230,7 +234,7 @@ def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
             "repeats": len(sb.runs), "deterministic": sb.deterministic,
         }
         for p in passes:
-            row[f"ms_{p}"] = statistics.median(statistics.median(r.passes.get(p, 0.0) for r in rr) for rr in per_run)
+            row[f"ms_{p}"] = run_median(per_run, lambda r, p=p: r.passes.get(p, 0.0))
         rows.append(row)
     by = {r["method"]: r for r in rows}
     for r in rows:
@@ -583,18 +587,15 @@ def profile_frames(session: Session, keys: tuple[str, ...] = ("noaa", "ss4", "am
                 print(f"profile run {rep + 1} of {repeats}, frame {job.frame}", file=sys.stderr, end="\r")
         runs.append(per)
 
-    def med(k: str, f) -> float:  # the median over runs of the per-run median
-        return statistics.median(statistics.median(f(x) for x in per[k]) for per in runs)
-
     rows = []
     for k in keys:
         row: dict[str, Any] = {"session": session.name or "session", "method": k, "key": k, "repeats": repeats,
-                               "ms_per_frame": med(k, lambda x: x[0]),
-                               "wall_ms_per_frame": med(k, lambda x: x[1]),
+                               "ms_per_frame": run_median([per[k] for per in runs], lambda x: x[0]),
+                               "wall_ms_per_frame": run_median([per[k] for per in runs], lambda x: x[1]),
                                "evals_per_pixel": statistics.fmean(x[3] for x in runs[0][k])}
         names = {p for per in runs for x in per[k] for p in x[2]}
         for p in sorted(names, key=lambda p: PASS_ORDER.index(p) if p in PASS_ORDER else 99):
-            row[f"ms_{p}"] = med(k, lambda x, p=p: x[2].get(p, 0.0))
+            row[f"ms_{p}"] = run_median([per[k] for per in runs], lambda x, p=p: x[2].get(p, 0.0))
         rows.append(row)
     by = {r["method"]: r for r in rows}
     for row in rows:
