@@ -129,7 +129,7 @@ def run_frames(scene: Scene, frames: int, gpu=None, **params) -> list[dict]:
         inp = ref.Inputs(cap["p_center"], cap["n_center"], cap["p_quad"], cap["n_quad"], cap["sample"],
                          scene.frame_record(t, W, H), frame_prev,
                          [scene.frame_record(tk if tk is not None else t, W, H) for tk in tau],
-                         ref.unpack_extra(m.captured_extra, fail))
+                         ref.unpack_extra(m.captured_extra, fail), owner=r.d_owner.get())
         if m.relight:
             inp.static = cap["static"]
             inp.extra_static = ref.unpack_extra(m.captured_extra_static, fail, 8).reshape(n, K, 2, 4) \
@@ -140,7 +140,7 @@ def run_frames(scene: Scene, frames: int, gpu=None, **params) -> list[dict]:
         prm = ref.Params(i=update_index(t, m.params["order"]), ring_slot=t % K, table=m._table,  # the table it used
                          tau_b=m.params["tau_b"], tau_e=m.params["tau_e"], depth_tol=m.params["depth_tol"],
                          dynamic=m.dynamic, adaptive=m.params["adaptive"] == "on", relight=m.relight,
-                         native=m.native)
+                         native=m.native, silhouettes=m.silhouettes)
         t0 = time.perf_counter()
         res = ref.amortized_frame(inp, state, prm, W, H)
         # The update pass from the kernel's ε^ (checked against res.eps_hat in test_residual).
@@ -269,6 +269,29 @@ def test_fail_mask_and_eval_map(frames, what):
         got, want = f["got"][what], getattr(f["ref"], what)
         bad = (got != want) & ~f["ref"].unsure(what)
         assert not bad.any(), f"frame {f['t']}: {what} differs at {bad.sum()} pixels: {where(bad)}"
+
+
+def test_silhouettes_fail_every_buffer(frames):
+    """With silhouettes = sample (auto wherever the edge history runs) a pixel whose sample lies on
+    another object than a 4-neighbour's fails step 3 in all four buffers and, with adaptive samples,
+    evaluates 1 + 4 samples; off (a wall filling the view) such pixels keep the buffers that pass."""
+    f0 = frames[0]
+    on = f0["prm"].silhouettes
+    seen = 0
+    for f in frames:
+        sil = ref.silhouette_mask(f["inp"].p_center, f["inp"].owner, W, H) & (f["obj"] >= 0)
+        seen += int(sil.sum())
+        fail, evals = f["got"]["fail"], f["got"]["evals"]
+        if on:
+            assert (fail[sil] == 0xF).all(), f"frame {f['t']}: a silhouette pixel kept a buffer: {where(sil & (fail != 0xF))}"
+            if f0["prm"].adaptive:
+                assert (evals[sil] == 1 + K).all(), f"frame {f['t']}: silhouette evals {np.unique(evals[sil])}"
+    later = [f for f in frames if f["t"] >= K]
+    if on:
+        assert seen > 0, "the scenario has silhouettes"
+    elif seen:  # silhouettes the method leaves to the buffers that pass
+        assert any((f["got"]["fail"][ref.silhouette_mask(f["inp"].p_center, f["inp"].owner, W, H)] != 0xF).any()
+                   for f in later)
 
 
 def test_n(frames):

@@ -22,7 +22,15 @@
 //   rw_aux                  float4  (v_x, v_y) fractional velocity, N_{t-1}[pi_{t-1}(p)], depth_view
 //                                   at x_q (what "update" stores with b_i; 0 = background)
 //   rw_residual_ring        char4   e_k ring (DYNAMIC only): slot t%4 <- s_t - b~ (8 bits, eq. 23)
+//   r_owner                 int     the object of each frame-record object or slot (SILHOUETTES: a deforming
+//                                   mesh's triangle slots are one object)
 // Parameters: width, height, i = i(t), depth_tol, has_buffer (bit k: b_k written at least once).
+//
+// SILHOUETTES (silhouettes = sample, beyond the paper; §8 leaves silhouettes unsupersampled): a pixel
+// whose sample lies on another object than a 4-neighbour's sample (or on background beside one) fails
+// step 3 in all four buffers, so that §5.3 evaluates a fresh sample in each of its quadrants. Its
+// buffers hold the surface of one side of the edge, or of where the edge was: f~ would show the
+// sample's side alone, lagging behind a moving edge. Step 2 (b~) is unchanged.
 // Global size (ceil(width / LANES), height): one work-item does LANES consecutive pixels of a row.
 //
 // DERIVED (points = derived, the default): x_c and x_q are put on the sample's tangent plane, its
@@ -437,6 +445,32 @@ FM_INLINE void relightL(const LightCtx* c, const floatL* v, floatL* rgb, uint ok
 }
 #endif
 
+#ifdef SILHOUETTES
+FM_INLINE int owner_at(__global const float4* r_p, __global const int* r_owner, int q) {
+    float w = r_p[q].w;
+    return w >= 0.0f ? r_owner[(int)w] : -1;
+}
+// Bit j: pixel xb + j of row y lies on a silhouette: its sample's object (r_p.w, through r_owner;
+// -1 background) differs from that of a 4-neighbour's sample (clamped at the image's border).
+FM_INLINE uint silhouette_bits(__global const float4* r_p, __global const int* r_owner, int xb, int y, int width,
+                               int height) {
+    int row = y * width, up = fm_imax(y - 1, 0) * width, down = fm_imin(y + 1, height - 1) * width;
+    int prev = owner_at(r_p, r_owner, row + fm_imax(fm_imin(xb, width - 1) - 1, 0));
+    int cur = owner_at(r_p, r_owner, row + fm_imin(xb, width - 1));
+    uint bits = 0u;
+#pragma unroll
+    for (int j = 0; j < LANES; ++j) {
+        int x = fm_imin(xb + j, width - 1);
+        int next = owner_at(r_p, r_owner, row + fm_imin(x + 1, width - 1));
+        int o_up = owner_at(r_p, r_owner, up + x), o_down = owner_at(r_p, r_owner, down + x);
+        if (cur != prev || cur != next || cur != o_up || cur != o_down) bits |= 1u << j;
+        prev = cur;
+        cur = next;
+    }
+    return bits;
+}
+#endif
+
 // {{{ the per-pixel setup, LANES pixels at a time
 
 typedef struct { floatL x, y, z; } VL;
@@ -766,7 +800,8 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
                      __global char4* rw_residual_ring, int ring_slot,
                      __global const float* r_shininess, __global float4* rw_b_tilde2,
                      __global const float4* r_sample_static,  // RELIGHT only (NATIVE: the sample's static layer)
-                     __global const int* r_material, __global const float* r_params) {  // MT_USER_LIGHTING only
+                     __global const int* r_material, __global const float* r_params,  // MT_USER_LIGHTING only
+                     __global const int* r_owner) {  // SILHOUETTES only
     int xb = get_global_id(0) * LANES, y = get_global_id(1);
     if (xb >= width) return;
     int nvalid = fm_imin(LANES, width - xb);
@@ -814,6 +849,12 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     sf.obj.v = o < 0 ? (intL)(0) : o;
     int uniform = o0 >= 0 && mask_bitsL(same) == LANES_ALL;  // one object under every lane (the common case)
 
+#ifdef SILHOUETTES
+    const int c_on3 = c_on & (int)~silhouette_bits(r_p_center, r_owner, xb, y, width, height);  // step 3's lanes
+#else
+    const int c_on3 = c_on;
+#endif
+
     Setup st;
     if (uniform)
         pixel_setup(&st, &sf, 1, fr_now, fr_prev, r_lanes, r_n_prev, width, height, xb, y, phx, phy,
@@ -839,7 +880,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     FL fa[4], ba_[4 * NPLANES];
     // Steps 2 and 3 per buffer k (§5.1): f~(x_c) with radius 2 r_k (eq. 20's sums; RELIGHT: the static
     // layer lit at frame t) and b~(x_q) with radius r_k (eq. 16-19); a buffer that fails x_c's frustum
-    // or depth test is one of §5.3's adaptive samples.
+    // or depth test (or a silhouette's, SILHOUETTES) is one of §5.3's adaptive samples.
     // Not unrolled (unroll 1): the four bodies unrolled keep every buffer's values live at once, and
     // the spills made the pass 25 % slower on PoCL (AVX2).
     uint ok_k[K];
@@ -848,7 +889,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         ok_k[k] = 0;
         if (!(has_buffer & (1 << k)) || !(c_on | q_on)) continue;
         floatL R = st.r[k];
-        ok_k[k] = reconstructL(k, st.pc[k].x, st.pc[k].y, st.pc[k].z, 2.0f * R, c_on,
+        ok_k[k] = reconstructL(k, st.pc[k].x, st.pc[k].y, st.pc[k].z, 2.0f * R, c_on3,
                                r_lanes, width, height, r_buffers, npx, depth_tol, f_acc, step3);
         reconstructL(k, st.pq[k].x, st.pq[k].y, st.pq[k].z, R, q_on,
                      r_lanes, width, height, r_buffers, npx, depth_tol, b_acc, 0);

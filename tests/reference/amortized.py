@@ -99,6 +99,7 @@ class Inputs:
     shininess: np.ndarray | None = None  # relight: (objects,) the materials' exponents
     # relight: {object: f(m, n_world, pos, eye, light, light_color, ambient) -> rgb}, its user lighting
     lightings: dict | None = None
+    owner: np.ndarray | None = None  # silhouettes: (objects or slots,) the object each belongs to
 
 
 @dataclass
@@ -123,6 +124,7 @@ class Params:
     adaptive: bool = True
     relight: bool = False
     native: bool = False  # relight with the albedo plane alone, lit with the sample's normal and ks
+    silhouettes: bool = False  # silhouette pixels fail step 3 in every buffer (gather.cl SILHOUETTES)
 
 
 @dataclass
@@ -461,6 +463,18 @@ def relight(albedo: np.ndarray, normal: np.ndarray, ks: np.ndarray, fr: np.ndarr
 # {{{ the passes
 
 
+def silhouette_mask(p_center: np.ndarray, owner: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(n,) bool: the pixel's sample lies on another object (its owner; −1 background) than the
+    sample of one of its 4-neighbours (edge-clamped)."""
+    w = np.asarray(p_center)[:, 3]
+    o = np.where(w >= 0, np.asarray(owner)[np.maximum(w, 0).astype(np.int64)], -1).reshape(height, width)
+    pad = np.pad(o, 1, mode="edge")
+    sil = np.zeros_like(o, bool)
+    for dy, dx in ((0, 1), (2, 1), (1, 0), (1, 2)):
+        sil |= pad[dy:dy + height, dx:dx + width] != o
+    return sil.reshape(-1)
+
+
 def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> dict[str, np.ndarray]:
     """Pass "gather": r_k (eq. 15), b~ (step 2, eq. 14–17), f~ and the fail mask (step 3, §5.3),
     velocity and N_{t-1}[π_{t-1}(p)] (§4.2), e_0 (eq. 23)."""
@@ -516,7 +530,9 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
     if step2:
         b_uncertain |= (b_w < EPS_W) & np.any([rp.uncertain | rp.ok for rp in step2], axis=0) & (oq >= 0)
 
-    # Step 3: f~(x_c) with radius 2 r_k; a buffer that was never written or fails sets its bit.
+    # Step 3: f~(x_c) with radius 2 r_k; a buffer that was never written or fails sets its bit, as
+    # every buffer does at a silhouette (prm.silhouettes).
+    sil = silhouette_mask(pc, inp.owner, width, height) if prm.silhouettes else np.zeros(n, bool)
     f_num, f_w = np.zeros((n, 3)), np.zeros(n)
     fail = np.zeros(n, np.uint8)
     f_uncertain = np.zeros(n, bool)
@@ -533,12 +549,12 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
             b = np.asarray(inp.static, np.float64)[:, 1] if prm.native else rp.value2 / wk
             lit = relight(a[:, :3], b[:, :3], b[:, 3], inp.frame_now, oc, pc[:, :3], nc[:, :3], inp.shininess,
                           inp.lightings)
-            f_num += np.where(ok[:, None], rp.w[:, None] * lit, 0.0)
+            f_num += np.where((ok & ~sil)[:, None], rp.w[:, None] * lit, 0.0)
         else:
-            f_num += rp.value[:, :3]
-        f_w += rp.w
-        fail |= np.where(hit_c & ~rp.ok, 1 << k, 0).astype(np.uint8)
-        f_uncertain |= rp.uncertain
+            f_num += np.where(sil[:, None], 0.0, rp.value[:, :3])
+        f_w += np.where(sil, 0.0, rp.w)
+        fail |= np.where(hit_c & (~rp.ok | sil), 1 << k, 0).astype(np.uint8)
+        f_uncertain |= rp.uncertain & ~sil
 
     # N belongs to the surface only if some buffer reprojects the pixel center (else: an occluder's).
     n_fetch = np.where(hit_c & (fail == 0xF), 0.0, n_fetch)

@@ -38,6 +38,10 @@ output, reprojected with the motion of the front-most sample of the 3×3, clippe
 box (within the min/max box) of this frame's 3×3 outputs and kept only where its depth lies within
 the neighbourhood's, is blended in with weight 1 - β (less as the edge moves fast); elsewhere the
 output is untouched. The history is 6 B/px more state. `edges = off` is the paper's output.
+With the history, `silhouettes = sample` (`auto`) makes a pixel whose sample lies on another
+object than a 4-neighbour's sample fail step 3 in all four buffers, so that §5.3 evaluates a fresh
+sample in each of its quadrants: its buffers hold one side of the edge, or where the edge was
+(gather.cl SILHOUETTES). No state; 4 more evaluations at those pixels.
 
 State at the paper's precision (§7): 4 half-float RGBA buffers (colour + view depth) = 32 B/px,
 N in two 8-bit ping-pong buffers = 2 B/px, and, only for dynamic shading with `shading = paper`,
@@ -57,6 +61,9 @@ as a half): 64 B/px for the relit default with silhouettes (teapot).
 | adaptive   | on          | adaptive evaluation on failed reprojection (§5.3): `on` / `off`   |
 | edges      | auto        | `resolve`: clipped output history next to failed buffers; `off`;  |
 |            |             | `auto`: resolve where the scene has silhouettes                   |
+| silhouettes| auto        | `sample`: a pixel whose 4-neighbours' samples lie on another      |
+|            |             | object takes a fresh sample in each quadrant (§5.3); `off`;       |
+|            |             | `auto`: sample where the edge history runs                        |
 | beta       | 0.25        | weight of the frame's output where the edge history is used       |
 | depth_tol  | 0.01        | relative depth tolerance of the reprojection test                 |
 | points     | derived     | surfaces at x_c, x_q: `derived` (tangent plane) or `cast` (rays)   |
@@ -94,6 +101,9 @@ class AmortizedSupersampling(Method):
         "edges": Param("auto", "where buffers fail (silhouettes): accumulate a clipped history of the output "
                                "(resolve) or show the frame's own samples (off, the paper); auto: resolve where the "
                                "scene has silhouettes", choices=("auto", "resolve", "off")),
+        "silhouettes": Param("auto", "pixels whose 4-neighbours' samples lie on another object take a fresh sample "
+                                     "in every quadrant (§5.3's adaptive samples at silhouettes; off: the paper); "
+                                     "auto: where the edge history runs", choices=("auto", "sample", "off")),
         "beta": Param(0.25, "weight of the frame's output where the edge history is used", lo=0.0, hi=1.0),
         "depth_tol": Param(0.01, "relative depth tolerance", lo=0.0, hi=1.0),
         "points": Param("derived", "surfaces at x_c, x_q: sample's tangent plane (1 ray/px) or cast (3)",
@@ -130,6 +140,13 @@ class AmortizedSupersampling(Method):
                 (self.r.cast(0, self.r.pixel_centers()).p_obj.get()[:, 3] < 0).any())
             self.r.take_counts()
         return self._silhouettes
+
+    @property
+    def silhouettes(self) -> bool:
+        """Silhouette pixels fail step 3 in every buffer (gather.cl SILHOUETTES): asked for, or (auto)
+        wherever the edge history runs."""
+        mode = self.params["silhouettes"]
+        return self.resolve if mode == "auto" else mode == "sample"
 
     @property
     def dynamic(self) -> bool:
@@ -208,6 +225,8 @@ class AmortizedSupersampling(Method):
             d["RELIGHT"] = 1
         if self.native:
             d["NATIVE"] = 1
+        if self.silhouettes:
+            d["SILHOUETTES"] = 1
         return d
 
     def _render(self, t: int):
@@ -241,7 +260,7 @@ class AmortizedSupersampling(Method):
                r_n_prev=n_prev, width=w, height=h, i_t=i, depth_tol=self.params["depth_tol"], has_buffer=has_buffer,
                rw_b_tilde=self.b_tilde, rw_f_tilde=self.f_tilde, rw_fail=self.fail, rw_aux=self.aux,
                rw_residual_ring=self.ring, ring_slot=t % K, r_shininess=r.d_shininess, rw_b_tilde2=self.b_tilde2,
-               r_sample_static=self.static, r_material=r.d_material, r_params=r.d_params)
+               r_sample_static=self.static, r_material=r.d_material, r_params=r.d_params, r_owner=r.d_owner)
 
         # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
         extra, extra_base, extra_static = self._adaptive_samples(t)
