@@ -63,13 +63,14 @@ def test_resolve_matches_reference(cl_gpu, name):
 
 
 def test_resolve_only_touches_unstable_pixels(gpu):
-    """edges = off gives the paper's output; resolve changes only pixels next to a failed buffer or
+    """edges = off gives the paper's output; resolve (silhouettes off: their fresh samples change the
+    buffers everywhere) changes only pixels next to a failed buffer or
     on a silhouette (the 3×3 samples on more than one object), and it does change silhouette pixels
     whose buffers all reprojected (at 96×72, where some are: at 48×36 nearly every silhouette pixel
     is next to a failure)."""
     sc = _scene("teapot")
     w, h = 2 * W, 2 * H
-    a = AmortizedSupersampling(Renderer(sc, w, h), seed=3)
+    a = AmortizedSupersampling(Renderer(sc, w, h), seed=3, silhouettes="off")
     b = AmortizedSupersampling(Renderer(sc, w, h), seed=3, edges="off")
     took_silhouette = 0
     for t in range(6):
