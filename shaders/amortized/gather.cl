@@ -28,10 +28,9 @@
 //
 // SILHOUETTES (silhouettes = sample, beyond the paper; §8 leaves silhouettes unsupersampled): a pixel
 // whose sample lies on another object than a 4-neighbour's sample (or on background beside one) fails
-// step 3 in all four buffers, so that §5.3 evaluates a fresh sample in each of its quadrants, and its
-// f~ is left empty (only those samples enter eq. 20). Its buffers hold the surface of one side of
-// the edge, or of where the edge was: f~ would show the sample's side alone, lagging behind a moving
-// edge. Step 2 (b~) and N_{t-1} (whether a buffer passes) are as without it.
+// step 3 in all four buffers, so that §5.3 evaluates a fresh sample in each of its quadrants. Its
+// buffers hold the surface of one side of the edge, or of where the edge was: f~ would show the
+// sample's side alone, lagging behind a moving edge. Step 2 (b~) is unchanged.
 // Global size (ceil(width / LANES), height): one work-item does LANES consecutive pixels of a row.
 //
 // DERIVED (points = derived, the default): x_c and x_q are put on the sample's tangent plane, its
@@ -851,9 +850,9 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     int uniform = o0 >= 0 && mask_bitsL(same) == LANES_ALL;  // one object under every lane (the common case)
 
 #ifdef SILHOUETTES
-    const uint sil = silhouette_bits(r_p_center, r_owner, xb, y, width, height);
+    const int c_on3 = c_on & (int)~silhouette_bits(r_p_center, r_owner, xb, y, width, height);  // step 3's lanes
 #else
-    const uint sil = 0u;
+    const int c_on3 = c_on;
 #endif
 
     Setup st;
@@ -890,7 +889,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         ok_k[k] = 0;
         if (!(has_buffer & (1 << k)) || !(c_on | q_on)) continue;
         floatL R = st.r[k];
-        ok_k[k] = reconstructL(k, st.pc[k].x, st.pc[k].y, st.pc[k].z, 2.0f * R, c_on,
+        ok_k[k] = reconstructL(k, st.pc[k].x, st.pc[k].y, st.pc[k].z, 2.0f * R, c_on3,
                                r_lanes, width, height, r_buffers, npx, depth_tol, f_acc, step3);
         reconstructL(k, st.pq[k].x, st.pq[k].y, st.pq[k].z, R, q_on,
                      r_lanes, width, height, r_buffers, npx, depth_tol, b_acc, 0);
@@ -907,8 +906,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         uint ok = ((ok_k[0] >> j) & 1u) | (((ok_k[1] >> j) & 1u) << 1) | (((ok_k[2] >> j) & 1u) << 2) |
                   (((ok_k[3] >> j) & 1u) << 3);
         int hit = (c_on >> j) & 1;
-        int on_sil = (sil >> j) & 1u;  // SILHOUETTES: every buffer fails, f~ is the adaptive samples' alone
-        uchar fail = hit ? (uchar)(on_sil ? 0xFu : (~ok & 0xFu)) : (uchar)0;
+        uchar fail = hit ? (uchar)(~ok & 0xFu) : (uchar)0;
         int hit_q = (q_on >> j) & 1;
         float n_prev = (!hit || ok == 0u) ? 0.0f : np.s[j];
         float4 ba = (float4)(ba_[0].s[j], ba_[1].s[j], ba_[2].s[j], ba_[3].s[j]);
@@ -918,7 +916,7 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         float4 bb = (float4)(ba_[4].s[j], ba_[5].s[j], ba_[6].s[j], ba_[7].s[j]);
         rw_b_tilde2[p] = ba.w > 0.0f ? bb / ba.w : (float4)(0.0f);
 #endif
-        rw_f_tilde[p] = on_sil ? (float4)(0.0f) : (float4)(fa[0].s[j], fa[1].s[j], fa[2].s[j], fa[3].s[j]);
+        rw_f_tilde[p] = (float4)(fa[0].s[j], fa[1].s[j], fa[2].s[j], fa[3].s[j]);
         rw_fail[p] = fail;
         rw_aux[p] = (float4)(hit ? vx.s[j] : 0.0f, hit ? vy.s[j] : 0.0f, n_prev, hit_q ? dq.s[j] : 0.0f);
 #ifdef DYNAMIC

@@ -530,7 +530,9 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
     if step2:
         b_uncertain |= (b_w < EPS_W) & np.any([rp.uncertain | rp.ok for rp in step2], axis=0) & (oq >= 0)
 
-    # Step 3: f~(x_c) with radius 2 r_k; a buffer that was never written or fails sets its bit.
+    # Step 3: f~(x_c) with radius 2 r_k; a buffer that was never written or fails sets its bit, as
+    # every buffer does at a silhouette (prm.silhouettes).
+    sil = silhouette_mask(pc, inp.owner, width, height) if prm.silhouettes else np.zeros(n, bool)
     f_num, f_w = np.zeros((n, 3)), np.zeros(n)
     fail = np.zeros(n, np.uint8)
     f_uncertain = np.zeros(n, bool)
@@ -547,19 +549,15 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
             b = np.asarray(inp.static, np.float64)[:, 1] if prm.native else rp.value2 / wk
             lit = relight(a[:, :3], b[:, :3], b[:, 3], inp.frame_now, oc, pc[:, :3], nc[:, :3], inp.shininess,
                           inp.lightings)
-            f_num += np.where(ok[:, None], rp.w[:, None] * lit, 0.0)
+            f_num += np.where((ok & ~sil)[:, None], rp.w[:, None] * lit, 0.0)
         else:
-            f_num += rp.value[:, :3]
-        f_w += rp.w
-        fail |= np.where(hit_c & ~rp.ok, 1 << k, 0).astype(np.uint8)
-        f_uncertain |= rp.uncertain
+            f_num += np.where(sil[:, None], 0.0, rp.value[:, :3])
+        f_w += np.where(sil, 0.0, rp.w)
+        fail |= np.where(hit_c & (~rp.ok | sil), 1 << k, 0).astype(np.uint8)
+        f_uncertain |= rp.uncertain & ~sil
 
     # N belongs to the surface only if some buffer reprojects the pixel center (else: an occluder's).
     n_fetch = np.where(hit_c & (fail == 0xF), 0.0, n_fetch)
-    if prm.silhouettes:  # every buffer fails at a silhouette: f~ is its adaptive samples' alone
-        sil = silhouette_mask(pc, inp.owner, width, height) & hit_c
-        fail = np.where(sil, np.uint8(0xF), fail)
-        f_num[sil], f_w[sil] = 0.0, 0.0
     return dict(radius=radius, velocity=velocity, n_fetch=n_fetch, n_uncertain=n_uncertain,
                 b_tilde=np.concatenate([b_tilde, b_w[:, None]], axis=1), b_tilde2=b_tilde2, b_uncertain=b_uncertain,
                 f_tilde=np.concatenate([f_num, f_w[:, None]], axis=1), f_uncertain=f_uncertain, fail=fail)
