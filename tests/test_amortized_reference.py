@@ -283,7 +283,8 @@ def test_silhouettes_fail_every_buffer(frames):
         seen += int(sil.sum())
         fail, evals = f["got"]["fail"], f["got"]["evals"]
         if on:
-            assert (fail[sil] == 0xF).all(), f"frame {f['t']}: a silhouette pixel kept a buffer: {where(sil & (fail != 0xF))}"
+            kept = sil & (fail != 0xF)
+            assert not kept.any(), f"frame {f['t']}: a silhouette pixel kept a buffer: {where(kept)}"
             if f0["prm"].adaptive:
                 assert (evals[sil] == 1 + K).all(), f"frame {f['t']}: silhouette evals {np.unique(evals[sil])}"
     later = [f for f in frames if f["t"] >= K]

@@ -55,7 +55,7 @@ def test_settings_sweep_each_knob():
     # and the paper's form and edges are variants beside the default.
     labels = {x.label for x in bench.settings(dyn)}
     assert labels >= {f"amortized shading=paper tau_e={v:g}" for v in bench.SWEEPS["amortized"]["tau_e"]}
-    assert {"amortized shading=paper", "amortized edges=off"} <= labels
+    assert {"amortized shading=paper", "amortized edges=off", "amortized silhouettes=off"} <= labels
     assert all(x.param_dict.get("shading") == "paper" for x in bench.settings(dyn) if "tau_e" in x.param_dict)
     dyn.params["amortized"] = {"residual": "off"}
     assert not any("tau_e" in x.label for x in bench.settings(dyn)), "residual off: τ_ε does nothing"

@@ -61,9 +61,10 @@ SWEEPS: dict[str, dict[str, tuple[float, ...]]] = {
 # Choices that are not a knob to sweep but change the cost: amortized with its two extra rays per
 # pixel cast (exact at silhouettes) against the surfaces derived from the sample (the default).
 # Where shading changes: the paper's colour buffers with the residual (shading = paper) beside the
-# relit default; where there are silhouettes: the paper's edges (edges = off) beside the history.
+# relit default; where there are silhouettes: the paper's edges (edges = off) beside the history, and
+# the history without the silhouettes' fresh samples (silhouettes = off).
 VARIANTS: dict[str, dict[str, tuple[str, ...]]] = {"amortized": {"points": ("cast",), "shading": ("paper",),
-                                                                 "edges": ("off",)}}
+                                                                 "edges": ("off",), "silhouettes": ("off",)}}
 STRATIFIED = ("ss2", "ss3", "ss4")
 # `workbench bench` with no session: the paper's three brick motions (§7, Fig. 11).
 DEFAULT_SESSIONS = [SESSIONS_DIR / f"brick_{m}.toml"
@@ -137,7 +138,7 @@ def settings(session: Session, sweep: bool = True) -> list[Setting]:
             for v in choices:
                 if key == "amortized" and name == "shading" and not session.scene.dynamic_shading:
                     continue  # static shading: both modes keep the colour buffers
-                if key == "amortized" and name == "edges" and len(session.scene.objects) < 2:
+                if key == "amortized" and name in ("edges", "silhouettes") and len(session.scene.objects) < 2:
                     continue  # one object: no silhouettes between objects to resolve
                 if name in cls.PARAMS and v != base.get(name, cls.PARAMS[name].default):
                     p = dict(base, **{name: v})
