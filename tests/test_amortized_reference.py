@@ -131,7 +131,10 @@ def run_frames(scene: Scene, frames: int, gpu=None, **params) -> list[dict]:
                          [scene.frame_record(tk if tk is not None else t, W, H) for tk in tau],
                          ref.unpack_extra(m.captured_extra, fail), owner=r.d_owner.get())
         if m.relight:
-            inp.static = cap["static"]
+            lit = m.static_lit.get() if m.static_lit is not None else None
+            # pass "static_lit" on the frame's sample (captured before it; the extras after it)
+            inp.static = cap["static"] if lit is None else \
+                ref.static_lit(cap["static"], cap["sample"], cap["p_sample"], r.d_owner.get(), lit)
             inp.extra_static = ref.unpack_extra(m.captured_extra_static, fail, 8).reshape(n, K, 2, 4) \
                 if m.params["adaptive"] == "on" else None
             inp.shininess = r.d_shininess.get()
@@ -152,7 +155,8 @@ def run_frames(scene: Scene, frames: int, gpu=None, **params) -> list[dict]:
                    buffers=ref.unpack_buffers(m.buffers.get(), n, packed), n_buf=m.n_buf[0].get().copy(),
                    b_tilde=m.b_tilde.get().astype(np.float64), f_tilde=m.f_tilde.get().astype(np.float64),
                    eps_hat=fo.maps["residual"].reshape(-1).astype(np.float64) if m.dynamic else None,
-                   ring=m.ring.get().copy() if m.dynamic else None)
+                   ring=m.ring.get().copy() if m.dynamic else None,
+                   static=m.static.get().reshape(-1, 2, 4) if m.relight else None)
         out.append(dict(t=t, prm=prm, inp=inp, state=state, tau=tau, ref=res, upd=upd, got=got,
                         obj=cap["p_center"][:, 3], ref_s=time.perf_counter() - t0, dynamic=m.dynamic, cap=cap,
                         points=m.params["points"],
@@ -200,6 +204,8 @@ def scenario(name: str):
         return sc.with_camera(camera_table(cam)), 8, {"depth_tol": 0.1, "shading": "native"}
     if name in ("toon-relight", "toon-native"):  # a user shader's own lighting on relit buffers
         return Scene.load(REPO / "examples" / "scenes" / "toon.toml"), 8, {"shading": name.split("-")[1]}
+    if name == "disocclusion-relight":  # relit (a moving box), the still wall's lit colour amortized as it is
+        return Scene.load(SCENES / "disocclusion.toml"), 8, {}
     if name == "teapot-relight":  # several objects and materials, relit (the default where light moves)
         return Scene.load(SCENES / "teapot.toml"), 8, {}
     raise KeyError(name)
@@ -207,6 +213,7 @@ def scenario(name: str):
 
 SCENARIOS = ["pan-irregular", "disocclusion-round-robin", "disocclusion-cast", "disocclusion-pan-dynamic",
              "moving-light-dynamic", "moving-light-relight", "moving-light-native", "teapot-relight",
+             "disocclusion-relight",
              "toon-relight", "toon-native"]
 _RUNS: dict[tuple[str, str, int], list[dict]] = {}
 
@@ -220,6 +227,8 @@ def frames(request, cl_gpu):
     if key not in _RUNS:
         sc, n_frames, params = scenario(name)
         _RUNS[key] = run_frames(sc, n_frames, cl_gpu, **params)
+        for f in _RUNS[key]:
+            f["name"] = name
     return _RUNS[key]
 
 
@@ -293,6 +302,25 @@ def test_silhouettes_fail_every_buffer(frames):
     elif seen:  # silhouettes the method leaves to the buffers that pass
         assert any((f["got"]["fail"][ref.silhouette_mask(f["inp"].p_center, f["inp"].owner, W, H)] != 0xF).any()
                    for f in later)
+
+
+def test_static_lit(frames):
+    """Pass "static_lit": where an object's shading does not change (disocclusion's still wall under a
+    still light and camera) the relit static layer is the lit colour with a zero normal, exactly as
+    the reference replaces it; elsewhere it is pass "shade"'s. Step 3 then returns such a
+    reconstruction unlit (the colour and buffer tests hold the rest)."""
+    f0 = frames[0]
+    if not f0["prm"].relight:
+        pytest.skip("colour buffers: no static layer")
+    replaced = 0
+    for f in frames:
+        got, want, shaded = f["got"]["static"], f["inp"].static, f["cap"]["static"]
+        assert np.array_equal(got, want), f"frame {f['t']}: static layer differs from the reference"
+        replaced += int(np.any(want != shaded, axis=(1, 2)).sum())
+    if f0["name"] == "disocclusion-relight":
+        assert replaced > 0.3 * W * H * len(frames), "the wall's samples keep their lit colour"
+    else:
+        assert replaced == 0, "every object's shading changes here (a moving light)"
 
 
 def test_n(frames):

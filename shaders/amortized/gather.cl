@@ -435,6 +435,9 @@ FM_INLINE void relightL(const LightCtx* c, const floatL* v, floatL* rgb, uint ok
     m.shininess = s0 * f;
     m.ks = v[7] * (1.0f + m.shininess) / (1.0f + s0);
     litL(&m, wx, wy, wz, c->l, c->h, c->light_color, c->ambient, rgb);
+    // A zero mean normal: the static layer is a lit colour already (pass "static_lit": an object
+    // whose shading does not change).
+    intL lit_already = nx * nx + ny * ny + nz * nz == 0.0f;
 #ifdef MT_USER_LIGHTING
     // A user lighting's lanes (ok: the lanes that passed): the same m, its normal made unit.
     floatL rn = LN(nz_rsqrt)(maxL(nx * nx + ny * ny + nz * nz, (floatL)(1e-30f)));
@@ -442,6 +445,9 @@ FM_INLINE void relightL(const LightCtx* c, const floatL* v, floatL* rgb, uint ok
     user_lighting_L(c->kind, &m, wx, wy, wz, c->px, c->py, c->pz, c->eye, c->light, c->light_color, c->ambient,
                         c->prm, c->off, ok, &rgb[0], &rgb[1], &rgb[2]);
 #endif
+    rgb[0] = lit_already ? v[0] : rgb[0];
+    rgb[1] = lit_already ? v[1] : rgb[1];
+    rgb[2] = lit_already ? v[2] : rgb[2];
 }
 #endif
 

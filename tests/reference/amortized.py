@@ -454,6 +454,21 @@ def relight(albedo: np.ndarray, normal: np.ndarray, ks: np.ndarray, fr: np.ndarr
             out[sel] = lightings[int(ob)](mat, nw, pw, eye, light, lc[:3], lc[3])
         else:
             out[sel] = lighting(mat, nw, pw, eye, light, lc[:3], lc[3])
+    # A zero mean normal: the albedo is a lit colour already (static_lit below), returned as it is.
+    lit_already = np.sum(normal * normal, axis=1) == 0
+    out[lit_already] = albedo[lit_already]
+    return out
+
+
+def static_lit(static: np.ndarray, color: np.ndarray, p_obj: np.ndarray, owner: np.ndarray,
+               flags: np.ndarray) -> np.ndarray:
+    """Pass "static_lit": (n, 2, 4) static layers, those of samples on an object whose shading does
+    not change (flags[owner[object]]) replaced by their lit colour (depth kept) and a zero normal, ks."""
+    out = np.array(static, copy=True)
+    w = np.asarray(p_obj)[:, 3]
+    on = (w >= 0) & np.asarray(flags, bool)[np.asarray(owner)[np.maximum(w, 0).astype(np.int64)]]
+    out[on, 0, :3] = np.asarray(color)[on, :3]
+    out[on, 1] = 0.0
     return out
 
 

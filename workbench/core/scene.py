@@ -399,6 +399,18 @@ class Scene:
         view_dependent = any(o.info.specular(o.params) > 0 for o in self.objects)
         return view_dependent and not self.camera.motion.is_static
 
+    def static_shading(self) -> list[bool]:
+        """Per object: does its shading at a fixed surface point stay the same over time? Every
+        light still and never switched, the object still (no motion, no deformation), and its
+        shading view-independent or the camera still. (False for all where the scene declares its
+        shading dynamic.)"""
+        if self.dynamic_shading_given or any(not light.motion.is_static or light.switch_on_frame is not None
+                                             for light in self.lights):
+            return [False] * len(self.objects)
+        return [o.motion.is_static and o.deform is None and (o.info.specular(o.params) == 0
+                                                              or self.camera.motion.is_static)
+                for o in self.objects]
+
     def digest(self) -> str:
         """A stable hash of the scene data (for the ground-truth cache)."""
         blob = json.dumps(self.raw, sort_keys=True, default=str).encode()

@@ -164,6 +164,9 @@ class AmortizedSupersampling(Method):
         guard.float_range(self.buffers, 0, K * n * 4)  # the packed normal + ks planes are bits
         self.n_buf = [g.zeros((n,), np.uint8), g.zeros((n,), np.uint8)]  # N ping-pong
         self.static = g.zeros((2 * n, 4) if self.relight else (1, 4), np.float32)  # the sample's static layer
+        # Objects whose shading does not change keep their lit colour in the static layer (pass "static_lit").
+        lit = self.r.scene.static_shading() if self.relight else []
+        self.static_lit = g.to_device(np.asarray(lit, np.int32)) if any(lit) else None
         self.b_tilde2 = g.zeros((n, 4) if self.relight else (1, 4), np.float32)  # b~'s normal + ks
         self.ring = g.zeros((n, 4), np.int8) if self.dynamic else g.zeros((1, 4), np.int8)
         self.eps_hat = g.zeros((n,), np.float32) if self.dynamic else g.zeros((1,), np.float32)
@@ -236,6 +239,7 @@ class AmortizedSupersampling(Method):
         # Step 1: the jitter g is drawn on the device with the rays (pass "rays", shaders/rays.cl).
         surf_s, sample = r.sample_jittered(t, rng.philox_key(self.seed, "amortized"), SIGMA_JITTER, quad=i,
                                            static=self.static if self.relight else None)
+        self._static_lit(surf_s, sample, self.static)
         if self.params["points"] == "cast":
             centers = r.pixel_centers()
             surf_c, surf_q = r.cast(t, centers), r.cast(t, centers + PHI[i].astype(np.float32))
@@ -334,6 +338,15 @@ class AmortizedSupersampling(Method):
                                    for k in ("adaptive_reduce", "adaptive_scan", "adaptive_compact"))
         return self._adaptive
 
+    def _static_lit(self, surf, color, static) -> None:
+        """Pass "static_lit": the samples on objects whose shading does not change keep their lit
+        colour as the static layer, with a zero normal (relit as themselves in step 3)."""
+        if self.static_lit is None or static is None:
+            return
+        Pass(self.r.gpu, "amortized/static_lit.cl", "static_lit").over(
+            len(color), r_p_obj=surf.p_obj, r_color=color, r_owner=self.r.d_owner, r_static_lit=self.static_lit,
+            rw_static=static)
+
     def _adaptive_samples(self, t: int):
         """§5.3's extra samples: pass "adaptive" lists them (one ray per failed buffer of each
         pixel) by a parallel scan on the device, the host reads only their total (to size the
@@ -354,6 +367,7 @@ class AmortizedSupersampling(Method):
         if total == 0:
             return none, self.extra_base, none
         static = g.empty((2 * total, 4), np.float32) if self.relight else None
-        _, extra = r.sample_jittered(t, rng.philox_key(self.seed, "amortized-extra"), SIGMA_JITTER,
-                                     items=self.items[:total], static=static)
+        surf, extra = r.sample_jittered(t, rng.philox_key(self.seed, "amortized-extra"), SIGMA_JITTER,
+                                        items=self.items[:total], static=static)
+        self._static_lit(surf, extra, static)
         return extra, self.extra_base, static if static is not None else none
