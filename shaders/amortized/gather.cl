@@ -48,7 +48,7 @@
 // each lane's own otherwise (object edges), so LANES 1 and 8 give the same bits. Only the texel
 // reads (one 64-bit word per texel) are per lane. Avoided because they are library calls on PoCL:
 // scalar math built-ins, dot(), vload*/vstore*/vload_half* (private arrays are unions, halves are
-// converted by halves_to_floatL), per-lane loops to build lane masks (mask_bitsL). Lanes past the
+// converted by texel_planesL, common/half.cl), per-lane loops to build lane masks (mask_bitsL). Lanes past the
 // row's end compute on the last pixel and are not stored. A reconstruction whose live lanes all
 // fetch exactly on a texel (r <= 1/2: step 2 without zoom) reads one texel instead of four; one
 // whose lanes' 2×2 blocks lie side by side (a pan) reads each row's LANES + 1 texels once.
@@ -60,6 +60,7 @@
 #include "materials.cl"
 #endif
 #include "common/lanes.cl"
+#include "common/half.cl"  // texel_planesL, texel_float4: a texel's four halves as floats
 
 #define K 4
 
@@ -109,22 +110,6 @@ FM_INLINE floatL inv_depthL(floatL z) { return (z > 1e-20f || z < -1e-20f) ? 1.0
 // upper clamp; the same bits as clamp(1 - |d|/r, 0, 1) in two fewer operations.
 FM_INLINE floatL tentL(floatL d, floatL inv_r) { return maxL(1.0f - d * inv_r, (floatL)(0.0f)); }
 
-// Exact half -> float of LANES halves at once (vload_half4 is a library call on PoCL): the half's
-// exponent and mantissa shifted into a float's and rebiased by 2^112 (exact, denormals included),
-// Inf/NaN kept, sign copied.
-FM_INLINE floatL halves_to_floatL(uintL u) {
-    uintL em = (u & 0x7fffu) << 13;
-    uintL fb = as_uintL(as_floatL(em) * 0x1p112f);
-    fb = (u & 0x7c00u) == 0x7c00u ? (em | 0x7f800000u) : fb;
-    return as_floatL(fb | ((u & 0x8000u) << 16));
-}
-
-FM_INLINE float4 halves_to_float4(uint4 u) {  // halves_to_floatL for 4 halves
-    uint4 em = (u & 0x7fffu) << 13;
-    uint4 fb = as_uint4(as_float4(em) * 0x1p112f);
-    fb = (u & 0x7c00u) == 0x7c00u ? (em | 0x7f800000u) : fb;
-    return as_float4(fb | ((u & 0x8000u) << 16));
-}
 
 // phi_k (SPEC §11): phi_x = -1/4 for k even, +1/4 for k odd; phi_y = -1/4 for k < 2, +1/4 for k >= 2.
 // The values come from PHI in workbench/engine/alpha_table.py as -D PHI_X0..3, PHI_Y0..3.
@@ -247,9 +232,7 @@ FM_INLINE uint reconstructL(int k, floatL X, floatL Y, floatL Z, floatL R, int l
 #pragma unroll
                 for (int j = 0; j < LANES; ++j) ta.s[j] = ub[i00.s[j]];
             }
-#pragma unroll
-            for (int c = 0; c < 4; ++c)
-                v[c] = halves_to_floatL(convert_uintL((ta.v >> (ulong)(16 * c)) & 0xffffUL));
+            texel_planesL(ta.v, v);
         }
 #if NPLANES == 2
         {
@@ -281,12 +264,14 @@ FM_INLINE uint reconstructL(int k, floatL X, floatL Y, floatL Z, floatL R, int l
 #pragma unroll
             for (int j = 0; j < LANES; ++j) { ta.s[j] = ub[b0 + j]; tc.s[j] = ub[b1 + j]; }
             F4 e0, e1;
-            e0.v = halves_to_float4(convert_uint4((ulong4)(ub[b0 + LANES]) >> (ulong4)(0, 16, 32, 48) & 0xffffUL));
-            e1.v = halves_to_float4(convert_uint4((ulong4)(ub[b1 + LANES]) >> (ulong4)(0, 16, 32, 48) & 0xffffUL));
+            e0.v = texel_float4(ub[b0 + LANES]);
+            e1.v = texel_float4(ub[b1 + LANES]);
+            floatL pa[4], pc[4];
+            texel_planesL(ta.v, pa);
+            texel_planesL(tc.v, pc);
 #pragma unroll
             for (int c = 0; c < 4; ++c) {
-                floatL a = halves_to_floatL(convert_uintL((ta.v >> (ulong)(16 * c)) & 0xffffUL));
-                floatL cc = halves_to_floatL(convert_uintL((tc.v >> (ulong)(16 * c)) & 0xffffUL));
+                floatL a = pa[c], cc = pc[c];
                 floatL b = SHIFT_IN(a, e0.s[c]);
                 floatL d = SHIFT_IN(cc, e1.s[c]);
                 v[c] = bilinearL(a, b, cc, d, bfx, bfy);
@@ -323,12 +308,14 @@ FM_INLINE uint reconstructL(int k, floatL X, floatL Y, floatL Z, floatL R, int l
         for (int j = 0; j < LANES; ++j) {
             ta.s[j] = ub[i00.s[j]]; tb.s[j] = ub[i01.s[j]]; tc.s[j] = ub[i10.s[j]]; td.s[j] = ub[i11.s[j]];
         }
+        floatL pa[4], pb[4], pc[4], pd[4];
+        texel_planesL(ta.v, pa);
+        texel_planesL(tb.v, pb);
+        texel_planesL(tc.v, pc);
+        texel_planesL(td.v, pd);
 #pragma unroll
         for (int c = 0; c < 4; ++c) {
-            floatL a = halves_to_floatL(convert_uintL((ta.v >> (ulong)(16 * c)) & 0xffffUL));
-            floatL b = halves_to_floatL(convert_uintL((tb.v >> (ulong)(16 * c)) & 0xffffUL));
-            floatL cc = halves_to_floatL(convert_uintL((tc.v >> (ulong)(16 * c)) & 0xffffUL));
-            floatL d = halves_to_floatL(convert_uintL((td.v >> (ulong)(16 * c)) & 0xffffUL));
+            floatL a = pa[c], b = pb[c], cc = pc[c], d = pd[c];
             v[c] = bilinearL(a, b, cc, d, bfx, bfy);
             if (c == 3) md = min_depthL(a, b, cc, d, bfx, bfy);
         }
