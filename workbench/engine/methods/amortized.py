@@ -27,6 +27,8 @@ the shortened mean normal) before the sum of eq. 20. The static layer does not c
 follows eq. 21 alone, there is no lag and no residual, and a light switched on is seen in the
 frame it happens. `paper` keeps the paper's colour buffers with the residual bound of §6 (eq.
 22-27), as Figs. 10 and 12 show it; static scenes use the colour buffers either way (`auto`).
+Within a relit scene, the objects whose shading does not change (Scene.static_shading) keep their
+lit colour as the static layer, with a zero normal that step 3 does not light (pass "static_lit").
 docs/dynamic-shading.md has the measurements.
 
 Silhouettes (`edges`, beyond the paper). Where a buffer fails to reproject (silhouettes,
