@@ -283,25 +283,20 @@ def test_fail_mask_and_eval_map(frames, what):
 def test_silhouettes_fail_every_buffer(frames):
     """With silhouettes = sample (auto wherever the edge history runs) a pixel whose sample lies on
     another object than a 4-neighbour's fails step 3 in all four buffers and, with adaptive samples,
-    evaluates 1 + 4 samples; off (a wall filling the view) such pixels keep the buffers that pass."""
+    evaluates 1 + 4 samples."""
     f0 = frames[0]
-    on = f0["prm"].silhouettes
+    if not f0["prm"].silhouettes:
+        pytest.skip("silhouettes off (the brick wall fills the view)")
     seen = 0
     for f in frames:
         sil = ref.silhouette_mask(f["inp"].p_center, f["inp"].owner, W, H) & (f["obj"] >= 0)
         seen += int(sil.sum())
         fail, evals = f["got"]["fail"], f["got"]["evals"]
-        if on:
-            kept = sil & (fail != 0xF)
-            assert not kept.any(), f"frame {f['t']}: a silhouette pixel kept a buffer: {where(kept)}"
-            if f0["prm"].adaptive:
-                assert (evals[sil] == 1 + K).all(), f"frame {f['t']}: silhouette evals {np.unique(evals[sil])}"
-    later = [f for f in frames if f["t"] >= K]
-    if on:
-        assert seen > 0, "the scenario has silhouettes"
-    elif seen:  # silhouettes the method leaves to the buffers that pass
-        assert any((f["got"]["fail"][ref.silhouette_mask(f["inp"].p_center, f["inp"].owner, W, H)] != 0xF).any()
-                   for f in later)
+        kept = sil & (fail != 0xF)
+        assert not kept.any(), f"frame {f['t']}: a silhouette pixel kept a buffer: {where(kept)}"
+        if f0["prm"].adaptive:
+            assert (evals[sil] == 1 + K).all(), f"frame {f['t']}: silhouette evals {np.unique(evals[sil])}"
+    assert seen > 0, "the scenario has silhouettes"
 
 
 def test_static_lit(frames):

@@ -439,23 +439,19 @@ FM_INLINE void relightL(const LightCtx* c, const floatL* v, floatL* rgb, uint ok
 #endif
 
 #ifdef SILHOUETTES
-FM_INLINE int owner_at(__global const float4* r_p, __global const int* r_owner, int q) {
-    float w = r_p[q].w;
-    return w >= 0.0f ? r_owner[(int)w] : -1;
-}
 // Bit j: pixel xb + j of row y lies on a silhouette: its sample's object (r_p.w, through r_owner;
 // -1 background) differs from that of a 4-neighbour's sample (clamped at the image's border).
 FM_INLINE uint silhouette_bits(__global const float4* r_p, __global const int* r_owner, int xb, int y, int width,
                                int height) {
     int row = y * width, up = fm_imax(y - 1, 0) * width, down = fm_imin(y + 1, height - 1) * width;
-    int prev = owner_at(r_p, r_owner, row + fm_imax(fm_imin(xb, width - 1) - 1, 0));
-    int cur = owner_at(r_p, r_owner, row + fm_imin(xb, width - 1));
+    int prev = owner_of(r_owner, r_p[row + fm_imax(fm_imin(xb, width - 1) - 1, 0)].w);
+    int cur = owner_of(r_owner, r_p[row + fm_imin(xb, width - 1)].w);
     uint bits = 0u;
 #pragma unroll
     for (int j = 0; j < LANES; ++j) {
         int x = fm_imin(xb + j, width - 1);
-        int next = owner_at(r_p, r_owner, row + fm_imin(x + 1, width - 1));
-        int o_up = owner_at(r_p, r_owner, up + x), o_down = owner_at(r_p, r_owner, down + x);
+        int next = owner_of(r_owner, r_p[row + fm_imin(x + 1, width - 1)].w);
+        int o_up = owner_of(r_owner, r_p[up + x].w), o_down = owner_of(r_owner, r_p[down + x].w);
         if (cur != prev || cur != next || cur != o_up || cur != o_down) bits |= 1u << j;
         prev = cur;
         cur = next;

@@ -145,8 +145,6 @@ inline float3 resolve_px(__global const float* r_color, __global const float4* r
 }
 
 
-// The object a sample lies on (w of p: an object or a deforming mesh's triangle slot, -1 background).
-inline int owner_of(__global const int* r_owner, float w) { return w >= 0.0f ? r_owner[(int)w] : -1; }
 
 __kernel void resolve(__global const float* r_color, __global const uchar* r_fail,
                       __global const float4* r_p_sample, __global const int* r_owner,

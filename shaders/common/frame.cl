@@ -69,6 +69,10 @@ inline int in_frustum(float3 s, int width, int height) {
     return s.z > 1e-6f && s.x >= 0.0f && s.y >= 0.0f && s.x < (float)width && s.y < (float)height;
 }
 
+// The object a sample lies on (w of its p: an object or a deforming mesh's triangle slot, -1
+// background), through r_owner (render.py d_owner): a deforming mesh's slots are its one object.
+inline int owner_of(__global const int* r_owner, float w) { return w >= 0.0f ? r_owner[(int)w] : -1; }
+
 // Depth test with a relative tolerance (a named parameter of each method).
 inline int depth_matches(float depth_expected, float depth_stored, float rel_tol) {
     return fm_abs(depth_expected - depth_stored) <= rel_tol * fm_abs(depth_expected);

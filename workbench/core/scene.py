@@ -392,20 +392,23 @@ class Scene:
         """Does shading at a fixed surface point change over time (§6)? Then residuals are needed."""
         if self.dynamic_shading_given is not None:
             return self.dynamic_shading_given
-        if any(not light.motion.is_static or light.switch_on_frame is not None for light in self.lights):
+        if self._lights_change():
             return True
         if any(not o.motion.is_static or o.deform is not None for o in self.objects):
             return True  # a moving or deforming object turns under a fixed light
         view_dependent = any(o.info.specular(o.params) > 0 for o in self.objects)
         return view_dependent and not self.camera.motion.is_static
 
+    def _lights_change(self) -> bool:
+        """A light moves or is switched on during the run."""
+        return any(not light.motion.is_static or light.switch_on_frame is not None for light in self.lights)
+
     def static_shading(self) -> list[bool]:
         """Per object: does its shading at a fixed surface point stay the same over time? Every
         light still and never switched, the object still (no motion, no deformation), and its
         shading view-independent or the camera still. (False for all where the scene declares its
         shading dynamic.)"""
-        if self.dynamic_shading_given or any(not light.motion.is_static or light.switch_on_frame is not None
-                                             for light in self.lights):
+        if self.dynamic_shading_given or self._lights_change():
             return [False] * len(self.objects)
         return [o.motion.is_static and o.deform is None and (o.info.specular(o.params) == 0
                                                               or self.camera.motion.is_static)
