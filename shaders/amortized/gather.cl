@@ -60,6 +60,7 @@
 #include "materials.cl"
 #endif
 #include "common/lanes.cl"
+#include "common/records.cl"  // records_to_lanes, lanes_to_records: a run of pixels' float4 records
 #include "common/half.cl"  // texel_planesL, texel_float4: a texel's four halves as floats
 
 #define K 4
@@ -805,17 +806,28 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
 #ifndef DERIVED
     FL qx, qy, qz, qw, qdw;
 #endif
-#pragma unroll
-    for (int j = 0; j < LANES; ++j) {
-        int p = y * width + fm_imin(xb + j, width - 1);
-        float4 P = r_p_center[p], N = r_n_center[p];
-        sx.s[j] = P.x; sy.s[j] = P.y; sz.s[j] = P.z; sw.s[j] = P.w;
-        nx.s[j] = N.x; ny.s[j] = N.y; nz.s[j] = N.z; dw.s[j] = N.w;
+    if (nvalid == LANES) {  // LANES whole records (common/records.cl)
+        int p0 = y * width + xb;
+        records_to_lanes(r_p_center + p0, &sx.v, &sy.v, &sz.v, &sw.v);
+        records_to_lanes(r_n_center + p0, &nx.v, &ny.v, &nz.v, &dw.v);
 #ifndef DERIVED
-        float4 Q = r_p_quad[p];
-        qx.s[j] = Q.x; qy.s[j] = Q.y; qz.s[j] = Q.z; qw.s[j] = Q.w;
-        qdw.s[j] = r_n_quad[p].w;
+        floatL unused;
+        records_to_lanes(r_p_quad + p0, &qx.v, &qy.v, &qz.v, &qw.v);
+        records_to_lanes(r_n_quad + p0, &unused, &unused, &unused, &qdw.v);
 #endif
+    } else {  // the row's last pixels: lanes past it repeat its last pixel
+#pragma unroll
+        for (int j = 0; j < LANES; ++j) {
+            int p = y * width + fm_imin(xb + j, width - 1);
+            float4 P = r_p_center[p], N = r_n_center[p];
+            sx.s[j] = P.x; sy.s[j] = P.y; sz.s[j] = P.z; sw.s[j] = P.w;
+            nx.s[j] = N.x; ny.s[j] = N.y; nz.s[j] = N.z; dw.s[j] = N.w;
+#ifndef DERIVED
+            float4 Q = r_p_quad[p];
+            qx.s[j] = Q.x; qy.s[j] = Q.y; qz.s[j] = Q.z; qw.s[j] = Q.w;
+            qdw.s[j] = r_n_quad[p].w;
+#endif
+        }
     }
     sf.p.x = sx.v; sf.p.y = sy.v; sf.p.z = sz.v;
     sf.n.x = nx.v; sf.n.y = ny.v; sf.n.z = nz.v;
@@ -864,9 +876,6 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     for (int c = 0; c < 4; ++c) f_acc[c] = (floatL)(0.0f);
 #pragma unroll
     for (int c = 0; c < 4 * NPLANES; ++c) b_acc[c] = (floatL)(0.0f);
-    FL vx, vy, np, dq;  // (lanes of no surface: 0)
-    vx.v = st.vx; vy.v = st.vy; np.v = st.n_prev; dq.v = st.dq;
-    FL fa[4], ba_[4 * NPLANES];
     // Steps 2 and 3 per buffer k (§5.1): f~(x_c) with radius 2 r_k (eq. 20's sums; RELIGHT: the static
     // layer lit at frame t) and b~(x_q) with radius r_k (eq. 16-19); a buffer that fails x_c's frustum
     // or depth test (or a silhouette's, SILHOUETTES) is one of §5.3's adaptive samples.
@@ -883,36 +892,55 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         reconstructL(k, st.pq[k].x, st.pq[k].y, st.pq[k].z, R, q_on,
                      r_lanes, width, height, r_buffers, npx, depth_tol, b_acc, 0);
     }
-#pragma unroll
-    for (int c = 0; c < 4; ++c) fa[c].v = f_acc[c];
-#pragma unroll
-    for (int c = 0; c < 4 * NPLANES; ++c) ba_[c].v = b_acc[c];
     // Per pixel: b~ = sum w b / sum w (eq. 18), the failure mask, what "update" needs, e_0 (eq. 23).
+    uint any_ok = ok_k[0] | ok_k[1] | ok_k[2] | ok_k[3];
+    intL hit = bits_maskL((uint)c_on), hit_q = bits_maskL((uint)q_on);
+    floatL bw = b_acc[3];
+    intL has_b = bw > 0.0f;
+    FL bt[4 * NPLANES], aux[4];
+#pragma unroll
+    for (int c = 0; c < 4 * NPLANES; ++c) bt[c].v = has_b ? b_acc[c] / bw : (floatL)(0.0f);
+    bt[3].v = bw;
+    aux[0].v = hit ? st.vx : (floatL)(0.0f);
+    aux[1].v = hit ? st.vy : (floatL)(0.0f);
+    aux[2].v = bits_maskL((uint)c_on & any_ok) ? st.n_prev : (floatL)(0.0f);  // 0: no buffer reprojects
+    aux[3].v = hit_q ? st.dq : (floatL)(0.0f);
+    if (nvalid == LANES) {
+        int p0 = y * width + xb;
+        lanes_to_records(rw_b_tilde + p0, bt[0].v, bt[1].v, bt[2].v, bt[3].v);
+#if NPLANES == 2
+        lanes_to_records(rw_b_tilde2 + p0, bt[4].v, bt[5].v, bt[6].v, bt[7].v);
+#endif
+        lanes_to_records(rw_f_tilde + p0, f_acc[0], f_acc[1], f_acc[2], f_acc[3]);
+        lanes_to_records(rw_aux + p0, aux[0].v, aux[1].v, aux[2].v, aux[3].v);
+    } else {
+        FL fa[4];
+#pragma unroll
+        for (int c = 0; c < 4; ++c) fa[c].v = f_acc[c];
+#pragma unroll
+        for (int j = 0; j < LANES; ++j) {
+            if (j >= nvalid) continue;
+            int p = y * width + xb + j;
+            rw_b_tilde[p] = (float4)(bt[0].s[j], bt[1].s[j], bt[2].s[j], bt[3].s[j]);
+#if NPLANES == 2
+            rw_b_tilde2[p] = (float4)(bt[4].s[j], bt[5].s[j], bt[6].s[j], bt[7].s[j]);
+#endif
+            rw_f_tilde[p] = (float4)(fa[0].s[j], fa[1].s[j], fa[2].s[j], fa[3].s[j]);
+            rw_aux[p] = (float4)(aux[0].s[j], aux[1].s[j], aux[2].s[j], aux[3].s[j]);
+        }
+    }
 #pragma unroll
     for (int j = 0; j < LANES; ++j) {
         if (j >= nvalid) continue;
         int p = y * width + xb + j;
         uint ok = ((ok_k[0] >> j) & 1u) | (((ok_k[1] >> j) & 1u) << 1) | (((ok_k[2] >> j) & 1u) << 2) |
                   (((ok_k[3] >> j) & 1u) << 3);
-        int hit = (c_on >> j) & 1;
-        uchar fail = hit ? (uchar)(~ok & 0xFu) : (uchar)0;
-        int hit_q = (q_on >> j) & 1;
-        float n_prev = (!hit || ok == 0u) ? 0.0f : np.s[j];
-        float4 ba = (float4)(ba_[0].s[j], ba_[1].s[j], ba_[2].s[j], ba_[3].s[j]);
-        float3 b_tilde = ba.w > 0.0f ? ba.xyz / ba.w : (float3)(0.0f);
-        rw_b_tilde[p] = (float4)(b_tilde, ba.w);
-#if NPLANES == 2
-        float4 bb = (float4)(ba_[4].s[j], ba_[5].s[j], ba_[6].s[j], ba_[7].s[j]);
-        rw_b_tilde2[p] = ba.w > 0.0f ? bb / ba.w : (float4)(0.0f);
-#endif
-        rw_f_tilde[p] = (float4)(fa[0].s[j], fa[1].s[j], fa[2].s[j], fa[3].s[j]);
-        rw_fail[p] = fail;
-        rw_aux[p] = (float4)(hit ? vx.s[j] : 0.0f, hit ? vy.s[j] : 0.0f, n_prev, hit_q ? dq.s[j] : 0.0f);
+        rw_fail[p] = ((c_on >> j) & 1) ? (uchar)(~ok & 0xFu) : (uchar)0;
 #ifdef DYNAMIC
         char4 ring = rw_residual_ring[p];
         float e = 0.0f;
-        if (ba.w > 0.0f) {
-            float3 d = r_sample[p].xyz - b_tilde;
+        if (bt[3].s[j] > 0.0f) {
+            float3 d = r_sample[p].xyz - (float3)(bt[0].s[j], bt[1].s[j], bt[2].s[j]);
             e = (d.x + d.y + d.z) / 3.0f;
         }
         char ev = convert_char_sat_rte(e * 127.0f);
