@@ -689,10 +689,7 @@ FM_INLINE void pixel_setup(Setup* st, const Surfaces* sf, int uniform, __global 
     Map34 M, Inv;  // object->world, world->object (frame t)
     load_map(&M, fr_now + FR_OBJ, FR_OBJ_STRIDE, &sf->obj, uniform);
     load_map(&Inv, fr_now + FR_OBJ + 3, FR_OBJ_STRIDE, &sf->obj, uniform);
-    IL xi;
-#pragma unroll
-    for (int j = 0; j < LANES; ++j) xi.s[j] = fm_imin(xb + j, width - 1);
-    floatL xcx = convert_floatL(xi.v) + 0.5f;  // x_c
+    floatL xcx = convert_floatL(iminL(xb + LANE_IOTA, width - 1)) + 0.5f;  // x_c (lanes past the row: its last)
     float xcy = (float)y + 0.5f;
     // Unit world normal (inverse transpose, frame.cl normal_to_world).
     VL nw = map_linear_t(&Inv, sf->n);
@@ -763,19 +760,13 @@ FM_INLINE void pixel_setup(Setup* st, const Surfaces* sf, int uniform, __global 
     floatL ddx = xcx - spx, ddy = xcy - spy;
     st->vx = ddx - floorL(ddx);
     st->vy = ddy - floorL(ddy);
-    FL fsx, fsy, np;
-    fsx.v = floorL(spx); fsy.v = floorL(spy);
-    IL ins;
-    ins.v = cp.z > 1e-6f && spx >= 0.0f && spy >= 0.0f && spx < (float)width && spy < (float)height;
+    intL ins = cp.z > 1e-6f && spx >= 0.0f && spy >= 0.0f && spx < (float)width && spy < (float)height;
+    IL at;  // the texel of t-1 under x_c (clamped: every lane reads, lanes outside take 0)
+    at.v = iclampL(convert_intL(floorL(spy)), 0, height - 1) * width + iclampL(convert_intL(floorL(spx)), 0, width - 1);
+    FL np;
 #pragma unroll
-    for (int j = 0; j < LANES; ++j) {
-        np.s[j] = 0.0f;
-        if (ins.s[j]) {
-            int qxi = fm_iclamp((int)fsx.s[j], 0, width - 1), qyi = fm_iclamp((int)fsy.s[j], 0, height - 1);
-            np.s[j] = (float)r_n_prev[qyi * width + qxi];
-        }
-    }
-    st->n_prev = np.v;
+    for (int j = 0; j < LANES; ++j) np.s[j] = (float)r_n_prev[at.s[j]];
+    st->n_prev = ins ? np.v : (floatL)(0.0f);
 }
 
 // }}}
