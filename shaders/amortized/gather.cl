@@ -797,28 +797,15 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
 #ifndef DERIVED
     FL qx, qy, qz, qw, qdw;
 #endif
-    if (nvalid == LANES) {  // LANES whole records (common/records.cl)
+    {  // the pixels' records (common/records.cl; lanes past the row repeat its last pixel)
         int p0 = y * width + xb;
-        records_to_lanes(r_p_center + p0, &sx.v, &sy.v, &sz.v, &sw.v);
-        records_to_lanes(r_n_center + p0, &nx.v, &ny.v, &nz.v, &dw.v);
+        records_to_lanes(r_p_center + p0, nvalid, &sx.v, &sy.v, &sz.v, &sw.v);
+        records_to_lanes(r_n_center + p0, nvalid, &nx.v, &ny.v, &nz.v, &dw.v);
 #ifndef DERIVED
         floatL unused;
-        records_to_lanes(r_p_quad + p0, &qx.v, &qy.v, &qz.v, &qw.v);
-        records_to_lanes(r_n_quad + p0, &unused, &unused, &unused, &qdw.v);
+        records_to_lanes(r_p_quad + p0, nvalid, &qx.v, &qy.v, &qz.v, &qw.v);
+        records_to_lanes(r_n_quad + p0, nvalid, &unused, &unused, &unused, &qdw.v);
 #endif
-    } else {  // the row's last pixels: lanes past it repeat its last pixel
-#pragma unroll
-        for (int j = 0; j < LANES; ++j) {
-            int p = y * width + fm_imin(xb + j, width - 1);
-            float4 P = r_p_center[p], N = r_n_center[p];
-            sx.s[j] = P.x; sy.s[j] = P.y; sz.s[j] = P.z; sw.s[j] = P.w;
-            nx.s[j] = N.x; ny.s[j] = N.y; nz.s[j] = N.z; dw.s[j] = N.w;
-#ifndef DERIVED
-            float4 Q = r_p_quad[p];
-            qx.s[j] = Q.x; qy.s[j] = Q.y; qz.s[j] = Q.z; qw.s[j] = Q.w;
-            qdw.s[j] = r_n_quad[p].w;
-#endif
-        }
     }
     sf.p.x = sx.v; sf.p.y = sy.v; sf.p.z = sz.v;
     sf.n.x = nx.v; sf.n.y = ny.v; sf.n.z = nz.v;
@@ -890,35 +877,19 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     intL has_b = bw > 0.0f;
     FL bt[4 * NPLANES], aux[4];
 #pragma unroll
-    for (int c = 0; c < 4 * NPLANES; ++c) bt[c].v = has_b ? b_acc[c] / bw : (floatL)(0.0f);
-    bt[3].v = bw;
+    for (int c = 0; c < 4 * NPLANES; ++c) bt[c].v = c == 3 ? bw : (has_b ? b_acc[c] / bw : (floatL)(0.0f));
     aux[0].v = hit ? st.vx : (floatL)(0.0f);
     aux[1].v = hit ? st.vy : (floatL)(0.0f);
     aux[2].v = bits_maskL((uint)c_on & any_ok) ? st.n_prev : (floatL)(0.0f);  // 0: no buffer reprojects
     aux[3].v = hit_q ? st.dq : (floatL)(0.0f);
-    if (nvalid == LANES) {
+    {
         int p0 = y * width + xb;
-        lanes_to_records(rw_b_tilde + p0, bt[0].v, bt[1].v, bt[2].v, bt[3].v);
+        lanes_to_records(rw_b_tilde + p0, nvalid, bt[0].v, bt[1].v, bt[2].v, bt[3].v);
 #if NPLANES == 2
-        lanes_to_records(rw_b_tilde2 + p0, bt[4].v, bt[5].v, bt[6].v, bt[7].v);
+        lanes_to_records(rw_b_tilde2 + p0, nvalid, bt[4].v, bt[5].v, bt[6].v, bt[7].v);
 #endif
-        lanes_to_records(rw_f_tilde + p0, f_acc[0], f_acc[1], f_acc[2], f_acc[3]);
-        lanes_to_records(rw_aux + p0, aux[0].v, aux[1].v, aux[2].v, aux[3].v);
-    } else {
-        FL fa[4];
-#pragma unroll
-        for (int c = 0; c < 4; ++c) fa[c].v = f_acc[c];
-#pragma unroll
-        for (int j = 0; j < LANES; ++j) {
-            if (j >= nvalid) continue;
-            int p = y * width + xb + j;
-            rw_b_tilde[p] = (float4)(bt[0].s[j], bt[1].s[j], bt[2].s[j], bt[3].s[j]);
-#if NPLANES == 2
-            rw_b_tilde2[p] = (float4)(bt[4].s[j], bt[5].s[j], bt[6].s[j], bt[7].s[j]);
-#endif
-            rw_f_tilde[p] = (float4)(fa[0].s[j], fa[1].s[j], fa[2].s[j], fa[3].s[j]);
-            rw_aux[p] = (float4)(aux[0].s[j], aux[1].s[j], aux[2].s[j], aux[3].s[j]);
-        }
+        lanes_to_records(rw_f_tilde + p0, nvalid, f_acc[0], f_acc[1], f_acc[2], f_acc[3]);
+        lanes_to_records(rw_aux + p0, nvalid, aux[0].v, aux[1].v, aux[2].v, aux[3].v);
     }
 #pragma unroll
     for (int j = 0; j < LANES; ++j) {

@@ -104,23 +104,13 @@ __kernel void update(__global const float4* r_sample,
     FL sr, sg, sb, btr, btg, btb, btw, vx, vy, np, dq, ftr, ftg, ftb, ftw, eps;
     IL fl, base;
     int any_extra = 0;
-    if (nvalid == LANES) {  // LANES whole records (common/records.cl)
+    {  // the pixels' records (common/records.cl; lanes past the row repeat its last pixel)
         int p0 = row + xb;
         floatL unused;
-        records_to_lanes(r_sample + p0, &sr.v, &sg.v, &sb.v, &unused);
-        records_to_lanes(r_b_tilde + p0, &btr.v, &btg.v, &btb.v, &btw.v);
-        records_to_lanes(r_aux + p0, &vx.v, &vy.v, &np.v, &dq.v);
-        records_to_lanes(r_f_tilde + p0, &ftr.v, &ftg.v, &ftb.v, &ftw.v);
-    } else {  // the row's last pixels: lanes past it repeat its last pixel
-#pragma unroll
-        for (int j = 0; j < LANES; ++j) {
-            int p = row + fm_imin(xb + j, width - 1);
-            float4 s = r_sample[p], bt = r_b_tilde[p], aux = r_aux[p], ft = r_f_tilde[p];
-            sr.s[j] = s.x; sg.s[j] = s.y; sb.s[j] = s.z;
-            btr.s[j] = bt.x; btg.s[j] = bt.y; btb.s[j] = bt.z; btw.s[j] = bt.w;
-            vx.s[j] = aux.x; vy.s[j] = aux.y; np.s[j] = aux.z; dq.s[j] = aux.w;
-            ftr.s[j] = ft.x; ftg.s[j] = ft.y; ftb.s[j] = ft.z; ftw.s[j] = ft.w;
-        }
+        records_to_lanes(r_sample + p0, nvalid, &sr.v, &sg.v, &sb.v, &unused);
+        records_to_lanes(r_b_tilde + p0, nvalid, &btr.v, &btg.v, &btb.v, &btw.v);
+        records_to_lanes(r_aux + p0, nvalid, &vx.v, &vy.v, &np.v, &dq.v);
+        records_to_lanes(r_f_tilde + p0, nvalid, &ftr.v, &ftg.v, &ftb.v, &ftw.v);
     }
 #pragma unroll
     for (int j = 0; j < LANES; ++j) {
@@ -163,29 +153,16 @@ __kernel void update(__global const float4* r_sample,
     // albedo where the colour would be, plane K + i the normal and ks; s_t itself (lit) still
     // enters the output below.
     FL a0, a1, a2, m0, m1, m2, m3, c0, c1, c2, c3;
-    if (nvalid == LANES) {  // (r_sample_static: albedo, normal + ks per sample)
+    {  // (r_sample_static: albedo, then normal + ks, per sample)
         int p0 = row + xb;
         floatL unused;
-        records_to_lanes_s(r_sample_static + 2 * p0, 2, &a0.v, &a1.v, &a2.v, &unused);
+        records_to_lanes_s(r_sample_static + 2 * p0, 2, nvalid, &a0.v, &a1.v, &a2.v, &unused);
 #ifdef NATIVE
         m0.v = m1.v = m2.v = m3.v = c0.v = c1.v = c2.v = c3.v = (floatL)(0.0f);
 #else
-        records_to_lanes_s(r_sample_static + 2 * p0 + 1, 2, &m0.v, &m1.v, &m2.v, &m3.v);
-        records_to_lanes(r_b_tilde2 + p0, &c0.v, &c1.v, &c2.v, &c3.v);
+        records_to_lanes_s(r_sample_static + 2 * p0 + 1, 2, nvalid, &m0.v, &m1.v, &m2.v, &m3.v);
+        records_to_lanes(r_b_tilde2 + p0, nvalid, &c0.v, &c1.v, &c2.v, &c3.v);
 #endif
-    } else {
-#pragma unroll
-        for (int j = 0; j < LANES; ++j) {
-            int p = row + fm_imin(xb + j, width - 1);
-#ifdef NATIVE
-            float4 sa = r_sample_static[2 * p], sn = (float4)(0.0f), b2 = (float4)(0.0f);
-#else
-            float4 sa = r_sample_static[2 * p], sn = r_sample_static[2 * p + 1], b2 = r_b_tilde2[p];
-#endif
-            a0.s[j] = sa.x; a1.s[j] = sa.y; a2.s[j] = sa.z;
-            m0.s[j] = sn.x; m1.s[j] = sn.y; m2.s[j] = sn.z; m3.s[j] = sn.w;
-            c0.s[j] = b2.x; c1.s[j] = b2.y; c2.s[j] = b2.z; c3.s[j] = b2.w;
-        }
     }
     h0.v = float_to_halfL(alpha * a0.v + one_a * btr.v) | (float_to_halfL(alpha * a1.v + one_a * btg.v) << 16);
     h1.v = float_to_halfL(alpha * a2.v + one_a * btb.v) | (float_to_halfL(dq.v) << 16);
