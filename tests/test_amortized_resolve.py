@@ -90,3 +90,25 @@ def test_resolve_only_touches_unstable_pixels(gpu):
         took_silhouette += int((changed & silhouette & ~near).sum())
     assert changed.any() and took_silhouette > 0, "no silhouette away from a failed buffer took the history"
     assert a.state_bytes() == b.state_bytes() + 6 * w * h  # the packed edge history
+
+
+@pytest.mark.parametrize("opts", [{}, {"silhouettes": "off"}, {"points": "cast"}])
+def test_edge_bits_match_numpy(cl_gpu, opts):
+    """Pass "gather"'s edge bits (EDGE_BITS, what "resolve"'s unstable test reads) against NumPy:
+    bit 0 a buffer failed, bit 1 the sample's object differs from its right neighbour's, bit 2 from
+    the one below's (clamped at the border), with and without silhouettes, derived or cast points."""
+    sc = _scene("teapot")
+    r = Renderer(sc, W, H, cl_gpu)
+    m = AmortizedSupersampling(r, seed=3, **opts)
+    owner = r.d_owner.get()
+    seen = 0
+    for t in range(3):
+        m.render(t)
+        w = m.surface.p_obj.get()[:, 3]
+        obj = np.where(w >= 0, owner[np.maximum(w, 0).astype(int)], -1).reshape(H, W)
+        right = obj != np.concatenate([obj[:, 1:], obj[:, -1:]], axis=1)
+        down = obj != np.concatenate([obj[1:], obj[-1:]], axis=0)
+        want = (m.fail.get().reshape(H, W) != 0) | (right << 1) | (down << 2)
+        np.testing.assert_array_equal(m.edges.get().reshape(H, W), want, err_msg=f"frame {t}")
+        seen |= int(np.bitwise_or.reduce(want, axis=None))
+    assert seen == 7  # every bit was set somewhere

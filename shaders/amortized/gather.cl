@@ -22,8 +22,12 @@
 //   rw_aux                  float4  (v_x, v_y) fractional velocity, N_{t-1}[pi_{t-1}(p)], depth_view
 //                                   at x_q (what "update" stores with b_i; 0 = background)
 //   rw_residual_ring        char4   e_k ring (DYNAMIC only): slot t%4 <- s_t - b~ (8 bits, eq. 23)
-//   r_owner                 int     the object of each frame-record object or slot (SILHOUETTES: a deforming
-//                                   mesh's triangle slots are one object)
+//   r_owner                 int     the object of each frame-record object or slot (SILHOUETTES, EDGE_BITS: a
+//                                   deforming mesh's triangle slots are one object)
+//   r_p_sample              float4  EDGE_BITS: the sample's surface (without DERIVED; with it, r_p_center)
+//   rw_edges                uchar   EDGE_BITS (edges = resolve): bit 0 any buffer failed (rw_fail != 0), bit 1
+//                                   the sample's object differs from its right neighbour's, bit 2 from the one
+//                                   below's (borders clamped): pass "resolve"'s unstable test, read 3×3 there
 // Parameters: width, height, i = i(t), depth_tol, has_buffer (bit k: b_k written at least once).
 //
 // SILHOUETTES (silhouettes = sample, beyond the paper; §8 leaves silhouettes unsupersampled): a pixel
@@ -439,24 +443,29 @@ FM_INLINE void relightL(const LightCtx* c, const floatL* v, floatL* rgb, uint ok
 }
 #endif
 
-#ifdef SILHOUETTES
-// Bit j: pixel xb + j of row y lies on a silhouette: its sample's object (r_p.w, through r_owner;
-// -1 background) differs from that of a 4-neighbour's sample (clamped at the image's border).
-FM_INLINE uint silhouette_bits(__global const float4* r_p, __global const int* r_owner, int xb, int y, int width,
-                               int height) {
-    int row = y * width, up = fm_imax(y - 1, 0) * width, down = fm_imin(y + 1, height - 1) * width;
+#if defined(SILHOUETTES) || defined(EDGE_BITS)
+// Bits j for pixels xb + j of row y, from their samples' objects (r_p.w through r_owner; -1
+// background; the image's border clamped): *right, the object differs from its right neighbour's;
+// *down, from the one below's; returned, from any 4-neighbour's (SILHOUETTES: on a silhouette).
+FM_INLINE uint neighbour_bits(__global const float4* r_p, __global const int* r_owner, int xb, int y, int width,
+                              int height, uint* right, uint* down) {
+    int row = y * width, up = fm_imax(y - 1, 0) * width, below = fm_imin(y + 1, height - 1) * width;
     int prev = owner_of(r_owner, r_p[row + fm_imax(fm_imin(xb, width - 1) - 1, 0)].w);
     int cur = owner_of(r_owner, r_p[row + fm_imin(xb, width - 1)].w);
-    uint bits = 0u;
+    uint bits = 0u, r = 0u, d = 0u;
 #pragma unroll
     for (int j = 0; j < LANES; ++j) {
         int x = fm_imin(xb + j, width - 1);
         int next = owner_of(r_owner, r_p[row + fm_imin(x + 1, width - 1)].w);
-        int o_up = owner_of(r_owner, r_p[up + x].w), o_down = owner_of(r_owner, r_p[down + x].w);
+        int o_up = owner_of(r_owner, r_p[up + x].w), o_down = owner_of(r_owner, r_p[below + x].w);
+        if (cur != next) r |= 1u << j;
+        if (cur != o_down) d |= 1u << j;
         if (cur != prev || cur != next || cur != o_up || cur != o_down) bits |= 1u << j;
         prev = cur;
         cur = next;
     }
+    *right = r;
+    *down = d;
     return bits;
 }
 #endif
@@ -782,7 +791,8 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
                      __global const float* r_shininess, __global float4* rw_b_tilde2,
                      __global const float4* r_sample_static,  // RELIGHT only (NATIVE: the sample's static layer)
                      __global const int* r_material, __global const float* r_params,  // MT_USER_LIGHTING only
-                     __global const int* r_owner) {  // SILHOUETTES only
+                     __global const int* r_owner,  // SILHOUETTES, EDGE_BITS only
+                     __global const float4* r_p_sample, __global uchar* rw_edges) {  // EDGE_BITS only
     int xb = get_global_id(0) * LANES, y = get_global_id(1);
     if (xb >= width) return;
     int nvalid = fm_imin(LANES, width - xb);
@@ -828,8 +838,15 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     sf.obj.v = o < 0 ? (intL)(0) : o;
     int uniform = o0 >= 0 && mask_bitsL(same) == LANES_ALL;  // one object under every lane (the common case)
 
+#if defined(SILHOUETTES) || defined(EDGE_BITS)
+    uint right, down;  // EDGE_BITS: the edge history's objects (pass "resolve"), below
+    const uint sil = neighbour_bits(r_p_center, r_owner, xb, y, width, height, &right, &down);
+#if defined(EDGE_BITS) && !defined(DERIVED)
+    neighbour_bits(r_p_sample, r_owner, xb, y, width, height, &right, &down);  // (points = cast: the samples')
+#endif
+#endif
 #ifdef SILHOUETTES
-    const int c_on3 = c_on & (int)~silhouette_bits(r_p_center, r_owner, xb, y, width, height);  // step 3's lanes
+    const int c_on3 = c_on & (int)~sil;  // step 3's lanes
 #else
     const int c_on3 = c_on;
 #endif
@@ -897,7 +914,11 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         int p = y * width + xb + j;
         uint ok = ((ok_k[0] >> j) & 1u) | (((ok_k[1] >> j) & 1u) << 1) | (((ok_k[2] >> j) & 1u) << 2) |
                   (((ok_k[3] >> j) & 1u) << 3);
-        rw_fail[p] = ((c_on >> j) & 1) ? (uchar)(~ok & 0xFu) : (uchar)0;
+        uchar fail = ((c_on >> j) & 1) ? (uchar)(~ok & 0xFu) : (uchar)0;
+        rw_fail[p] = fail;
+#ifdef EDGE_BITS
+        rw_edges[p] = (uchar)((fail != 0) | (((right >> j) & 1u) << 1) | (((down >> j) & 1u) << 2));
+#endif
 #ifdef DYNAMIC
         char4 ring = rw_residual_ring[p];
         float e = 0.0f;

@@ -9,11 +9,11 @@
 // happens to lie under this pixel's sample.
 //
 // reads  r_color     float   f_t (eq. 20), packed rgb (pass "update")
-//        r_fail      uchar   bit k: buffer k failed step 3 (pass "gather")
+//        r_edges     uchar   pass "gather"'s edge bits (EDGE_BITS): bit 0 a buffer failed step 3, bit 1
+//                    the sample's object (a deforming mesh's triangles: one object) differs from the
+//                    right neighbour's, bit 2 from the one below's
 //        r_p_sample, r_n_sample  float4  the frame's sample surface (w of p = object, -1 background;
 //                    w of n = depth_view)
-//        r_owner     int     the object of each frame-record object or slot (a deforming mesh's
-//                    triangles are slots of one object: not silhouettes between them)
 //        r_frame_now, r_frame_prev  frame records of t and t-1
 //        r_history   6 B/px: last frame's resolved output (uint: unorm r 11, g 11, b 10 bits), then
 //                    its sample's depth_view (half; DEPTH_MAX: background; 0: never written)
@@ -24,8 +24,8 @@
 //        3×3 samples' depths, not one depth; the colour clip rejects the rest.
 // Global size (ceil(width / LANES), height): one work-item does LANES consecutive pixels of a row
 // (common/lanes.cl: 1 on a GPU, 8 on PoCL). The unstable test is a bit mask over the
-// 3×(LANES + 2) fail bytes and sample objects around them; only unstable pixels (a few per cent:
-// silhouettes) run the per-pixel history path, the rest copy f_t and write the history.
+// 3×(LANES + 2) edge bytes around them; only unstable pixels (a few per cent: silhouettes) run the
+// per-pixel history path, the rest copy f_t and write the history.
 
 #include "common/frame.cl"
 #include "common/fetch.cl"
@@ -146,9 +146,8 @@ inline float3 resolve_px(__global const float* r_color, __global const float4* r
 
 
 
-__kernel void resolve(__global const float* r_color, __global const uchar* r_fail,
-                      __global const float4* r_p_sample, __global const int* r_owner,
-                      __global const float4* r_n_sample,
+__kernel void resolve(__global const float* r_color, __global const uchar* r_edges,
+                      __global const float4* r_p_sample, __global const float4* r_n_sample,
                       __global const float4* r_frame_now, __global const float4* r_frame_prev,
                       __global const half* r_history, int width, int height, int have_history, float beta,
                       float depth_tol, __global half* rw_history, __global float* rw_color_out) {
@@ -157,23 +156,23 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_fai
     int nvalid = min(LANES, width - xb);
     // Unstable: a buffer of this pixel or of a neighbour failed (disocclusion, silhouettes), or the
     // 3×3 samples lie on more than one object (a silhouette whose buffers all reprojected: there
-    // the frame's output is close to one coverage sample). As bits: column xb - 1 + c (clamped) in
-    // bit c of `cols`, lane j sees bits j..j + 2; the columns' object ranges in omin, omax.
-    uint cols = 0u;
-    int omin[LANES + 2], omax[LANES + 2];
+    // the frame's output is close to one coverage sample). The 3×3 (clamped at the border) is a
+    // rectangle, so its samples lie on more than one object exactly when two 4-adjacent ones in it
+    // differ: a right bit in its left two columns or a down bit in its top two rows (at the border
+    // those are pairs inside it, or a pixel with itself: 0). As bits: column xb - 1 + c (clamped) in
+    // bit c, lane j sees columns j..j + 2: fail in `fails`, right bits in `rights`, down bits in `downs`.
+    uint fails = 0u, rights = 0u, downs = 0u;
     if (have_history) {
         int y0 = y > 0 ? y - 1 : 0, y2 = y < height - 1 ? y + 1 : height - 1;
 #pragma unroll
         for (int c = 0; c < LANES + 2; ++c) {
             int x = xb - 1 + c;
             x = x < 0 ? 0 : (x > width - 1 ? width - 1 : x);
-            uint any = r_fail[y0 * width + x] | r_fail[y * width + x] | r_fail[y2 * width + x];
-            cols |= (any != 0u ? 1u : 0u) << c;
-            int o0 = owner_of(r_owner, r_p_sample[y0 * width + x].w);
-            int o1 = owner_of(r_owner, r_p_sample[y * width + x].w);
-            int o2 = owner_of(r_owner, r_p_sample[y2 * width + x].w);
-            omin[c] = min(o0, min(o1, o2));
-            omax[c] = max(o0, max(o1, o2));
+            uint e0 = r_edges[y0 * width + x], e1 = r_edges[y * width + x], e2 = r_edges[y2 * width + x];
+            uint any = e0 | e1 | e2;
+            fails |= (any & 1u) << c;
+            rights |= ((any >> 1) & 1u) << c;
+            downs |= (((e0 | e1) >> 2) & 1u) << c;
         }
     }
     // Not unrolled: the history path (resolve_px) is then compiled once, not LANES times.
@@ -184,9 +183,7 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_fai
         float3 f = (float3)(r_color[3 * p], r_color[3 * p + 1], r_color[3 * p + 2]);
         float4 P = r_p_sample[p];
         float3 out = f;
-        int silhouette = have_history && min(omin[j], min(omin[j + 1], omin[j + 2])) !=
-                                         max(omax[j], max(omax[j + 1], omax[j + 2]));
-        if (((cols >> j) & 7u) || silhouette)
+        if (((fails >> j) & 7u) || ((rights >> j) & 3u) || ((downs >> j) & 7u))
             out = resolve_px(r_color, r_p_sample, r_n_sample, r_frame_now, r_frame_prev, r_history, width, height,
                              beta, depth_tol, x, y, f, P);
         ((__global uint*)rw_history)[p] = pack_rgb(out);

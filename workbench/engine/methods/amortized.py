@@ -184,6 +184,7 @@ class AmortizedSupersampling(Method):
         for hist in self.history:  # 11/11/10 rgb as 2 halves' bits, then the depths as halves
             guard.float_range(hist, 2 * n if resolve else 0, 3 * n if resolve else 4)
         self.resolved = g.empty((n, 3) if resolve else (1, 3), np.float32)
+        self.edges = g.empty((n,) if resolve else (1,), np.uint8)  # gather's edge bits for "resolve"
         self.alpha = g.empty((n,), np.float32)
         self.evals = g.empty((n,), np.uint8)
         self.e_min = g.empty((n,) if self.dynamic else (1,), np.int8)  # residual scratch (eq. 24)
@@ -232,6 +233,8 @@ class AmortizedSupersampling(Method):
             d["NATIVE"] = 1
         if self.silhouettes:
             d["SILHOUETTES"] = 1
+        if self.resolve:
+            d["EDGE_BITS"] = 1
         return d
 
     def _render(self, t: int):
@@ -266,7 +269,8 @@ class AmortizedSupersampling(Method):
                r_n_prev=n_prev, width=w, height=h, i_t=i, depth_tol=self.params["depth_tol"], has_buffer=has_buffer,
                rw_b_tilde=self.b_tilde, rw_f_tilde=self.f_tilde, rw_fail=self.fail, rw_aux=self.aux,
                rw_residual_ring=self.ring, ring_slot=t % K, r_shininess=r.d_shininess, rw_b_tilde2=self.b_tilde2,
-               r_sample_static=self.static, r_material=r.d_material, r_params=r.d_params, r_owner=r.d_owner)
+               r_sample_static=self.static, r_material=r.d_material, r_params=r.d_params, r_owner=r.d_owner,
+               r_p_sample=surf_s.p_obj, rw_edges=self.edges)
 
         # Adaptive evaluation (§5.3): one more sample for each buffer whose reprojection failed.
         extra, extra_base, extra_static = self._adaptive_samples(t)
@@ -290,8 +294,8 @@ class AmortizedSupersampling(Method):
         self.surface = surf_s  # the frame's sample surface (what "resolve" read; kept for tests and tools)
         if self.resolve:
             resolve = Pass(g, "amortized/resolve.cl", "resolve", defines)  # the edge history (beyond the paper)
-            resolve((-(-w // g.lanes), h), r_color=self.color, r_fail=self.fail, r_p_sample=surf_s.p_obj,
-                    r_owner=r.d_owner, r_n_sample=surf_s.n_obj, r_frame_now=frames,
+            resolve((-(-w // g.lanes), h), r_color=self.color, r_edges=self.edges, r_p_sample=surf_s.p_obj,
+                    r_n_sample=surf_s.n_obj, r_frame_now=frames,
                     r_frame_prev=r.frame(self.last_t if have else t),
                     r_history=self.history[0], width=w, height=h, have_history=have, beta=self.params["beta"],
                     depth_tol=self.params["depth_tol"], rw_history=self.history[1], rw_color_out=self.resolved)
