@@ -216,6 +216,7 @@ def test_profile_command(tmp_path, capsys, gpu):
     md = (tmp_path / "profile.md").read_text()
     assert "| brick_pan | amortized | gather |" in md and "| brick_pan | ss4 | shade |" in md
     assert "host, outside passes" in md and "plain loop" in md
+    assert "Run by run:" in md  # --repeats' default of 3: the ratio's spread from run to run
     with open(tmp_path / "profile.csv", newline="") as fh:
         assert [r["method"] for r in csv.DictReader(fh)] == ["noaa", "ss4", "amortized"]
 
@@ -254,6 +255,10 @@ def test_profile_repeats_are_interleaved_runs_and_medians_of_their_medians(monke
         assert by[k]["ms_per_frame"] == pytest.approx(3 * (11.0 + base))  # shade + gather = 3 ms
         assert by[k]["ms_gather"] == pytest.approx(2 * (11.0 + base))
     assert by["amortized"]["ms_vs_noaa"] == pytest.approx(by["amortized"]["ms_per_frame"] / by["noaa"]["ms_per_frame"])
+    # the ratio run by run (each run's medians: 3 · (2, 11, 20) and 3 · (102, 111, 120)): its spread
+    assert by["amortized"]["ms_vs_noaa_lo"] == pytest.approx(120 / 20)
+    assert by["amortized"]["ms_vs_noaa_hi"] == pytest.approx(102 / 2)
+    assert by["noaa"]["ms_vs_noaa_lo"] == by["noaa"]["ms_vs_noaa_hi"] == pytest.approx(1.0)
 
 
 def test_bad_repeats(tmp_path, capsys):

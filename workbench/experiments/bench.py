@@ -599,10 +599,15 @@ def profile_frames(session: Session, keys: tuple[str, ...] = ("noaa", "ss4", "am
             row[f"ms_{p}"] = run_median([per[k] for per in runs], lambda x, p=p: x[2].get(p, 0.0))
         rows.append(row)
     by = {r["method"]: r for r in rows}
+    per_run = {k: [statistics.median(x[0] for x in per[k]) for per in runs] for k in keys}  # each run's median
     for row in rows:
         for ref in ("noaa", "ss4"):
             row[f"ms_vs_{ref}"] = row["ms_per_frame"] / by[ref]["ms_per_frame"] if ref in by else None
             row[f"wall_vs_{ref}"] = row["wall_ms_per_frame"] / by[ref]["wall_ms_per_frame"] if ref in by else None
+            # the spread of the ratio from run to run (each run's medians): what the machine's noise does to it
+            ratios = [a / b for a, b in zip(per_run[row["method"]], per_run[ref])] if ref in by else []
+            row[f"ms_vs_{ref}_lo"] = min(ratios) if ratios else None
+            row[f"ms_vs_{ref}_hi"] = max(ratios) if ratios else None
     return rows
 
 
@@ -627,8 +632,13 @@ def profile(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool =
                                 r["ms_vs_ss4"], r["evals_per_pixel"]] for r in srows]))
         parts.append(pass_table(srows))
         if ratio:
-            parts.append(f"amortized: {ratio[0]['ms_vs_noaa']:.2f}× noaa, 1/{1 / ratio[0]['ms_vs_ss4']:.1f} of ss4 "
-                         f"(sums of passes; medians of {repeats} interleaved run{'s' if repeats > 1 else ''}).\n")
+            a = ratio[0]
+            spread = (f" Run by run: {a['ms_vs_noaa_lo']:.2f}–{a['ms_vs_noaa_hi']:.2f}× noaa, "
+                      f"1/{1 / a['ms_vs_ss4_hi']:.1f}–1/{1 / a['ms_vs_ss4_lo']:.1f} of ss4."
+                      if repeats > 1 and a["ms_vs_ss4_lo"] else "")
+            runs = f"{repeats} interleaved run{'s' if repeats > 1 else ''}"
+            parts.append(f"amortized: {a['ms_vs_noaa']:.2f}× noaa, 1/{1 / a['ms_vs_ss4']:.1f} of ss4 "
+                         f"(sums of passes; medians of {runs}).{spread}\n")
         parts.append("Shader evaluation rate:\n\n" + rate_markdown(shader_rate(s, srows)))
     from workbench.engine.devices import describe
 
