@@ -39,7 +39,9 @@ wherever the scene has silhouettes) adds pass
 output, reprojected with the motion of the front-most sample of the 3×3, clipped to the variance
 box (within the min/max box) of this frame's 3×3 outputs and kept only where its depth lies within
 the neighbourhood's, is blended in with weight 1 - β (less as the edge moves fast); elsewhere the
-output is untouched. The history is 6 B/px more state. `edges = off` is the paper's output.
+output is untouched. Which pixels those are, "resolve" reads from the edge bits "gather" writes
+(EDGE_BITS: a buffer failed, the sample's object differs from its right or lower neighbour's; 1 B/px
+of scratch). The history is 6 B/px more state. `edges = off` is the paper's output.
 With the history, `silhouettes = sample` (`auto`) makes a pixel whose sample lies on another
 object than a 4-neighbour's sample fail step 3 in all four buffers, so that §5.3 evaluates a fresh
 sample in each of its quadrants: its buffers hold one side of the edge, or where the edge was
