@@ -65,28 +65,15 @@
 #endif
 #include "common/lanes.cl"
 #include "common/records.cl"  // records_to_lanes, lanes_to_records: a run of pixels' float4 records
+#include "common/masks.cl"    // mask_bitsL, bits_maskL: lane masks as bits and back
 #include "common/half.cl"  // texel_planesL, texel_float4: a texel's four halves as floats
 
 #define K 4
 
-// Lane masks (intL: -1 = on in vectors, 1 in scalars) and their bits (bit l = lane l), with vector
-// operations: the element-by-element loops these replace cost ~8 scalar operations per mask per
-// reconstruction. LANES_ALL: every lane's bit.
-#define LANES_ALL ((1u << LANES) - 1u)
 #if LANES == 8
-#define LANE_BITS ((int8)(1, 2, 4, 8, 16, 32, 64, 128))
-FM_INLINE uint mask_bitsL(int8 m) {
-    int8 b = m & LANE_BITS;
-    int4 c = b.lo | b.hi;
-    int2 d = c.lo | c.hi;
-    return (uint)(d.x | d.y);
-}
-FM_INLINE int8 bits_maskL(uint bits) { return ((int8)((int)bits) & LANE_BITS) != 0; }
 // The lanes of a shifted down by one, e entering as the last: lane l gets a's lane l + 1.
 #define SHIFT_IN(a, e) ((float8)((a).s1, (a).s2, (a).s3, (a).s4, (a).s5, (a).s6, (a).s7, (e)))
 #else
-FM_INLINE uint mask_bitsL(int m) { return m ? 1u : 0u; }
-FM_INLINE int bits_maskL(uint bits) { return (int)(bits & 1u); }
 #define SHIFT_IN(a, e) (e)
 #endif
 
