@@ -62,8 +62,8 @@ inline uint pack_rgb(float3 c) {
     return unorm_q(c.x, 2047.0f) | (unorm_q(c.y, 2047.0f) << 11) | (unorm_q(c.z, 1023.0f) << 22);
 }
 
-// {{{ the history path, for a run's unstable lanes at once (lane types: one pixel at LANES 1); each
-// of the run's 3×3 neighbourhoods is read once for all its lanes, as 3 rows of LANES records
+// {{{ the history path, for a run's unstable lanes at once (lane types: one pixel at LANES 1); the
+// run's 3×3 neighbourhoods are read together, as the 9 runs of LANES records shifted by (dx, dy)
 
 // Lanes j = 0..LANES-1 of the records at columns x0 + j (clamped to the row) of row `row`.
 FM_INLINE void row_records(__global const float4* r, int row, int x0, int width, floatL* a, floatL* b, floatL* c,
@@ -100,10 +100,10 @@ FM_INLINE void cr_rowL(__global const half* buf, int width, int height, intL x, 
                        floatL* d_x0, floatL* d_x1) {
     FL t[4][4];  // tap, channel
     const int npx = width * height;
+    IL xl, yl;
+    xl.v = x; yl.v = y;
 #pragma unroll
     for (int j = 0; j < LANES; ++j) {
-        IL xl, yl;
-        xl.v = x; yl.v = y;
         int yy = fm_iclamp(yl.s[j], 0, height - 1) * width;
 #pragma unroll
         for (int i = 0; i < 4; ++i) {
@@ -150,6 +150,7 @@ FM_INLINE void resolve_lanes(uint todo, __global const float* r_color, __global 
         int row = fm_iclamp(y + dy, 0, height - 1) * width;
 #pragma unroll
         for (int dx = -1; dx <= 1; ++dx) {
+            if (dy == 0 && dx == 0) continue;  // this pixel: the start above (not nearer than itself)
             floatL qx, qy, qz, qw, mx, my, mz, mw;
             row_records(r_p_sample, row, xb + dx, width, &qx, &qy, &qz, &qw);
             row_records(r_n_sample, row, xb + dx, width, &mx, &my, &mz, &mw);
