@@ -509,9 +509,9 @@ def _random_taps(n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return u.astype(np.float32), r.astype(np.float32), texel
 
 
-def _tent_sum(u: np.ndarray, r: np.ndarray, texel: np.ndarray) -> np.ndarray:
+def _tent_sum(u: np.ndarray, r: np.ndarray, texel: np.ndarray, snap: float = 0.0) -> np.ndarray:
     """eq. 16/17 with the reference: Σ_Δ w_Δ b[Δ] (q = 0 since u is in [0, 1)²)."""
-    q, w = ref.tent_taps(u.astype(np.float64), r.astype(np.float64))
+    q, w = ref.tent_taps(u.astype(np.float64), r.astype(np.float64), snap)
     assert (q == 0).all()
     return np.einsum("nd,ndc->nc", w, texel.astype(np.float64))
 
@@ -533,14 +533,14 @@ def test_bilinear_form_is_the_tent_sum_reference():
 PROBE = """
 #include "amortized/gather.cl"
 // One reprojection per work-item through gather.cl's reconstructL, lane 0 only: screen position s
-// (camera-space point (s, 1) under unit intrinsics), radius r, buffer k, 4×4 texels.
+// (camera-space point (s, 1) under unit intrinsics), radius r, buffer k, 4×4 texels; the tent's snap.
 __kernel void probe(__global const float2* r_s, __global const float* r_r, __global const int* r_k,
                     __global const float4* r_intr, __global const half* r_planes,
-                    __global float4* rw_acc, __global uint* rw_ok) {
+                    __global float4* rw_acc, __global uint* rw_ok, float snap) {
     int j = get_global_id(0);
     floatL acc[4];  // r, g, b, w planes
     for (int c = 0; c < 4; ++c) acc[c] = (floatL)(0.0f);
-    uint ok = reconstructL(r_k[j], (floatL)(r_s[j].x), (floatL)(r_s[j].y), (floatL)(1.0f), (floatL)(r_r[j]), 1,
+    uint ok = reconstructL(r_k[j], (floatL)(r_s[j].x), (floatL)(r_s[j].y), (floatL)(1.0f), (floatL)(r_r[j]), snap, 1,
                            r_intr, 4, 4, r_planes + (size_t)j * 4 * 16 * 4, 16, 0.5f, acc, 0);
     rw_ok[j] = (ok & 1u) << r_k[j];
     FL a0, a1, a2, a3;
@@ -550,10 +550,13 @@ __kernel void probe(__global const float2* r_s, __global const float* r_r, __glo
 """
 
 
-def test_bilinear_form_is_the_tent_sum_kernel(cl_gpu):
+@pytest.mark.parametrize("snap", [0.0, ref.TENT_SNAP], ids=["step3", "step2"])
+def test_bilinear_form_is_the_tent_sum_kernel(cl_gpu, snap):
     """gather.cl's reconstructL (tent weights, separable eq. 19, one bilinear fetch per buffer) gives
     w_k b(⌊p_k⌋ + o_k) equal to the reference's 16-tap sum and w_k to 1e-6 (float32), for each buffer's φ_k,
-    o_k = 1 and w_k = 0 included; a zero-weight tent fails, every other one passes (depths all 1)."""
+    o_k = 1 and w_k = 0 included; a zero-weight tent fails, every other one passes (depths all 1). With
+    step 2's snap, texels within TENT_SNAP px inside the radius weigh 0 (drawn there: without the snap
+    they weigh up to TENT_SNAP / r)."""
     defines = dict(KERNEL_DEFINES)
     defines["FRAME_STRIDE"] = defines["FR_OBJ"] + defines["FR_OBJ_STRIDE"]
     opts = ([f"-I{SHADER_DIR}"] + [f"-D{k}={v}" for k, v in defines.items()] + [f"-DLANES={cl_gpu.lanes}"]
@@ -561,6 +564,11 @@ def test_bilinear_form_is_the_tent_sum_kernel(cl_gpu):
     prg = cl.Program(cl_gpu.ctx, PROBE).build(options=opts)
     u, r, texel = _random_taps(20000, seed=2)
     n = len(u)
+    # Taps just inside the radius, within the snap: f = r − δ with 0 < δ < TENT_SNAP, r = 1/2.
+    near = slice(3 * n // 8, 4 * n // 8)
+    delta = np.random.default_rng(3).uniform(0.1, 0.9, n // 8) * ref.TENT_SNAP
+    r[near] = 0.5
+    u[near, 0] = (0.5 - delta).astype(np.float32)
     k = np.arange(n, dtype=np.int32) % K
     s = (u.astype(np.float64) + 1.0 + ref.PHI[k] + 0.5).astype(np.float32)  # ⌊u_k⌋ = 1 in texel space
     u_k = s.astype(np.float64) - ref.PHI[k] - 0.5 - 1.0  # the u the kernel sees, back in [0, 1)²
@@ -573,18 +581,25 @@ def test_bilinear_form_is_the_tent_sum_kernel(cl_gpu):
     d_acc, d_ok = cl_gpu.empty((n, 4), np.float32), cl_gpu.empty((n,), np.uint32)
     dev = cl_gpu.to_device
     cl.Kernel(prg, "probe")(cl_gpu.queue, (n,), None, dev(s).data, dev(r).data, dev(k).data, dev(intr).data,
-                            dev(planes.reshape(-1)).data, d_acc.data, d_ok.data)
+                            dev(planes.reshape(-1)).data, d_acc.data, d_ok.data, np.float32(snap))
     acc, ok = d_acc.get().astype(np.float64), d_ok.get()
     tex = texel.astype(np.float64)
     tex[..., 3] = 1.0
-    want = _tent_sum(u_k.astype(np.float32), r, tex.astype(np.float16))
-    _, w = ref.tent_taps(u_k, r.astype(np.float64))
-    # A random tent within float32 rounding of its clamp may round either side: skip those few
-    # (the drawn exact ties, f = r in binary fractions, are computed exactly and stay in).
+    want = _tent_sum(u_k.astype(np.float32), r, tex.astype(np.float16), snap)
+    _, w = ref.tent_taps(u_k, r.astype(np.float64), snap)
+    # A random tent within float32 rounding of its clamp (or of the snap's edge) may round either side:
+    # skip those few (the drawn exact ties, f = r in binary fractions, are computed exactly and stay in).
     f = u_k - np.floor(u_k)
-    gap = np.minimum(np.abs(f - r[:, None]), np.abs(1 - f - r[:, None])).min(axis=1)
+    edge_at = r[:, None] - snap
+    gap = np.minimum(np.abs(f - edge_at), np.abs(1 - f - edge_at)).min(axis=1)
     edge = (gap > 0) & (gap < 1e-5)
     assert edge.mean() < 0.01
+    wx = np.clip(1 - f[near, 0] / r[near], 0, 1)  # the near taps' weight along x without the snap
+    assert (wx > 0).all() and wx.max() < 2 * ref.TENT_SNAP
+    if snap:
+        assert (acc[near, 3] == 0).all() and (ok[near] == 0).all(), "a tap within the snap must weigh 0"
+    else:
+        assert (acc[near, 3] > 0).all()
     np.testing.assert_allclose(acc[~edge], want[~edge], rtol=0, atol=1e-6)
     passed = ok == (1 << k).astype(np.uint32)
     assert set(np.unique(ok).tolist()) <= {0, 1, 2, 4, 8}

@@ -99,8 +99,19 @@ FM_INLINE float4 nrm_decode1(uint lo, uint hi) {
 FM_INLINE floatL inv_depthL(floatL z) { return (z > 1e-20f || z < -1e-20f) ? 1.0f / z : (floatL)(0.0f); }
 // eq. 13 along one axis with the reciprocal radius (one division per reconstruction, not four),
 // for d >= 0 (the callers' d are f and 1 - f, f in [0, 1]): |d| = d, and 1 - d/r <= 1 needs no
-// upper clamp; the same bits as clamp(1 - |d|/r, 0, 1) in two fewer operations.
-FM_INLINE floatL tentL(floatL d, floatL inv_r) { return maxL(1.0f - d * inv_r, (floatL)(0.0f)); }
+// upper clamp. A texel within `snap` px of the radius (d >= r - snap) gets 0: 1 - d/r <= snap/r.
+// At snap = 0 the same bits as clamp(1 - |d|/r, 0, 1) in two fewer operations.
+FM_INLINE floatL tentL(floatL d, floatL inv_r, floatL snap_w) {
+    floatL t = 1.0f - d * inv_r;
+    return t > snap_w ? t : (floatL)(0.0f);
+}
+// Step 2's snap (px). At r = 1/2 (step 2 without zoom) the other buffers' texels lie half a pixel
+// from x_q, on the tent's edge: weight 0 (§5.1: under panning each buffer "effectively undergoes
+// nearest-sampling"). In float32 (positions of a few hundred px, plane_point, r from the Jacobian)
+// they come out at up to ~1e-4 px inside it, weights of 1e-7 to 2.4e-4 measured on the still-camera
+// teapot, and each such buffer was fetched and blended for nothing: 75 % of pixels read one buffer
+// more there. Step 3 keeps 0 (its weights decide §5.3's failures).
+#define TENT_SNAP 0x1p-11f
 
 
 // phi_k (SPEC §11): phi_x = -1/4 for k even, +1/4 for k odd; phi_y = -1/4 for k < 2, +1/4 for k >= 2.
@@ -123,7 +134,7 @@ FM_INLINE floatL min_depthL(floatL a, floatL b, floatL c, floatL d, floatL fx, f
 
 // Reprojection of LANES points (camera-space X, Y, Z of frame tau_k) into buffer k: eq. 14 in texel
 // space, u = pi_{tau_k}(x) - phi_k - 1/2, the tent weights of radius R on the 2×2 nearest texels
-// (eq. 17), and the one bilinear fetch that equals their 16-tap sum (eq. 18, 19 with SPEC §11):
+// (eq. 17; a texel within `snap` px of R weighs 0, tentL), and the one bilinear fetch that equals their 16-tap sum (eq. 18, 19 with SPEC §11):
 // o_k = ((w10 + w11) / w_k, (w01 + w11) / w_k). The tent is separable, so these are
 // (wx1 / (wx0 + wx1), wy1 / (wy0 + wy1)) and w_k = (wx0 + wx1)(wy0 + wy1).
 // Lanes in lanes_on (bit j) that pass the frustum and depth tests add w_k b_k(.) to lane j of
@@ -169,7 +180,7 @@ typedef int LightCtx;
 FM_INLINE uint finish_reconstructL(intL on, uint live, floatL md, floatL* v, floatL Z, floatL w, float depth_tol,
                                    floatL* acc, const LightCtx* lc);
 
-FM_INLINE uint reconstructL(int k, floatL X, floatL Y, floatL Z, floatL R, int lanes_on,
+FM_INLINE uint reconstructL(int k, floatL X, floatL Y, floatL Z, floatL R, float snap, int lanes_on,
                          __global const float4* intr, int width, int height,
                          __global const half* r_buffers, int npx, float depth_tol, floatL* acc,
                          const LightCtx* lc) {
@@ -182,9 +193,9 @@ FM_INLINE uint reconstructL(int k, floatL X, floatL Y, floatL Z, floatL R, int l
     floatL ux = sx - phx - 0.5f, uy = sy - phy - 0.5f;
     floatL qx = floorL(ux), qy = floorL(uy);
     floatL fx = ux - qx, fy = uy - qy;
-    floatL inv_r = 1.0f / R;
-    floatL wx0 = tentL(fx, inv_r), wx1 = tentL(1.0f - fx, inv_r);
-    floatL wy0 = tentL(fy, inv_r), wy1 = tentL(1.0f - fy, inv_r);
+    floatL inv_r = 1.0f / R, snap_w = snap * inv_r;
+    floatL wx0 = tentL(fx, inv_r, snap_w), wx1 = tentL(1.0f - fx, inv_r, snap_w);
+    floatL wy0 = tentL(fy, inv_r, snap_w), wy1 = tentL(1.0f - fy, inv_r, snap_w);
     floatL wxs = wx0 + wx1, wys = wy0 + wy1;
     floatL w = wxs * wys;
     floatL pos_x = qx + (wxs > 0.0f ? wx1 / wxs : (floatL)(0.0f));
@@ -869,9 +880,9 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         ok_k[k] = 0;
         if (!(has_buffer & (1 << k)) || !(c_on | q_on)) continue;
         floatL R = st.r[k];
-        ok_k[k] = reconstructL(k, st.pc[k].x, st.pc[k].y, st.pc[k].z, 2.0f * R, c_on3,
+        ok_k[k] = reconstructL(k, st.pc[k].x, st.pc[k].y, st.pc[k].z, 2.0f * R, 0.0f, c_on3,
                                r_lanes, width, height, r_buffers, npx, depth_tol, f_acc, step3);
-        reconstructL(k, st.pq[k].x, st.pq[k].y, st.pq[k].z, R, q_on,
+        reconstructL(k, st.pq[k].x, st.pq[k].y, st.pq[k].z, R, TENT_SNAP, q_on,
                      r_lanes, width, height, r_buffers, npx, depth_tol, b_acc, 0);
     }
     // Per pixel: b~ = sum w b / sum w (eq. 18), the failure mask, what "update" needs, e_0 (eq. 23).

@@ -15,7 +15,8 @@ One frame t with i = i(t) (shaders/amortized/{gather,residual,update}.cl, workbe
 
   gather   r_k          footprint radius from the Jacobian of π_{τ_k} at the pixel center (eq. 15)
            b~(x_q)      reverse reprojection of the quadrant center into every buffer (eq. 14), the
-                        16-tap tent sum (eq. 13, 16, 17) with radius r_k                  (step 2)
+                        16-tap tent sum (eq. 13, 16, 17) with radius r_k, a texel within
+                        TENT_SNAP px of r_k weighing 0                                    (step 2)
            f~(x_c)      the same from the pixel center with radius 2 r_k; a buffer that fails its
                         frustum/depth test, has zero tent weight or was never written sets bit k
                         of the fail mask (step 3)
@@ -68,6 +69,7 @@ from workbench.engine.alpha_table import PHI, AlphaTable
 K = 4
 DELTAS = np.array([[0, 0], [1, 0], [0, 1], [1, 1]])  # Δ of eq. 16 (SPEC §11), (x, y)
 R_MIN, R_MAX = 1e-3, 64.0  # clamp of the footprint radius (gather.cl)
+TENT_SNAP = 2.0**-11  # px: step 2's tents are 0 this close to their radius (gather.cl TENT_SNAP)
 
 # Margins of the near-tie detection (float32 positions are good to ~1e-5 px at these sizes).
 EPS_POS = 2e-4  # px: floor / tent-clamp / image-border decisions
@@ -339,17 +341,19 @@ def derive(p_sample: np.ndarray, n_sample: np.ndarray, fr_now: np.ndarray, phi: 
 # {{{ tent reconstruction (eq. 13, 14, 16, 17, 18, 19)
 
 
-def tent(d: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """eq. 13: Λ_r(d) = clamp(1 − |d_x|/r, 0, 1) · clamp(1 − |d_y|/r, 0, 1); d (..., 2), r (...)."""
+def tent(d: np.ndarray, r: np.ndarray, snap: float = 0.0) -> np.ndarray:
+    """eq. 13: Λ_r(d) = clamp(1 − |d_x|/r, 0, 1) · clamp(1 − |d_y|/r, 0, 1); d (..., 2), r (...). An axis
+    within `snap` px of the radius (|d| ≥ r − snap) weighs 0 (gather.cl tentL; step 2 uses TENT_SNAP)."""
     r = np.asarray(r, np.float64)[..., None]
-    return np.prod(np.clip(1.0 - np.abs(d) / r, 0.0, 1.0), axis=-1)
+    t = np.clip(1.0 - np.abs(d) / r, 0.0, 1.0)
+    return np.prod(np.where(np.abs(d) < r - snap, t, 0.0), axis=-1)
 
 
-def tent_taps(u: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tent_taps(u: np.ndarray, r: np.ndarray, snap: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """eq. 17: (⌊u⌋ (n, 2), w_Δ (n, 4)) with w_Δ = Λ_r(u − (⌊u⌋ + Δ)), Δ in DELTAS order."""
     q = np.floor(u)
     d = u[:, None, :] - (q[:, None, :] + DELTAS)
-    return q, tent(d, np.asarray(r)[:, None])
+    return q, tent(d, np.asarray(r)[:, None], snap)
 
 
 def tent_sum(plane: np.ndarray, q: np.ndarray, w: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -391,7 +395,7 @@ class Reprojection:
 
 def reproject_into_buffer(plane: np.ndarray, fr_k: np.ndarray, k: int, obj: np.ndarray, p_obj: np.ndarray,
                           r: np.ndarray, depth_tol: float, width: int, height: int,
-                          plane2: np.ndarray | None = None) -> Reprojection:
+                          plane2: np.ndarray | None = None, snap: float = 0.0) -> Reprojection:
     """Reverse reprojection of surface points into buffer k at its frame τ_k, and its tent sum.
 
     eq. 14: p_k = π_{τ_k}(x) − φ_k in screen space; texel q of buffer k holds the estimate at
@@ -399,7 +403,7 @@ def reproject_into_buffer(plane: np.ndarray, fr_k: np.ndarray, k: int, obj: np.n
     s = screen_from_record(fr_k, obj, p_obj)
     inside = (obj >= 0) & in_frustum(s, width, height)
     u = s[:, :2] - PHI[k] - 0.5
-    q, wd = tent_taps(u, r)  # eq. 17
+    q, wd = tent_taps(u, r, snap)  # eq. 17
     o, wk = fetch_offset(wd)  # eq. 19
     value = tent_sum(plane, q, wd, width, height)  # eq. 16
     # The tests, as the kernel does them: a tent of zero weight fails; otherwise the bilinear
@@ -414,6 +418,9 @@ def reproject_into_buffer(plane: np.ndarray, fr_k: np.ndarray, k: int, obj: np.n
     border = np.minimum.reduce([np.abs(s[:, 0]), np.abs(s[:, 1]), np.abs(width - s[:, 0]), np.abs(height - s[:, 1])])
     near_int = (np.minimum(f, 1 - f) < EPS_POS).any(axis=1) & (r > 1 - EPS_POS)  # ⌊u⌋ flips (matters for r ≥ 1)
     near_clamp = (np.abs(f - r[:, None]) < EPS_POS).any(axis=1)  # w_(0,·) = 0 exactly or not: o = 1 or < 1
+    if snap > 0:  # a texel on the snap's edge weighs about snap / r or 0
+        edge = (r - snap)[:, None]
+        near_clamp |= ((np.abs(f - edge) < EPS_POS) | (np.abs(1 - f - edge) < EPS_POS)).any(axis=1)
     o_near_one = ((1 - o > 0) & (1 - o < EPS_O)).any(axis=1)
     depth_edge = np.abs(np.abs(s[:, 2] - fetched[:, 3]) - depth_tol * np.abs(s[:, 2])) < EPS_DEPTH * np.abs(s[:, 2])
     uncertain = (obj >= 0) & ((border < EPS_POS) | (inside & (near_int | near_clamp | o_near_one
@@ -528,7 +535,7 @@ def gather(inp: Inputs, state: State, prm: Params, width: int, height: int) -> d
         if not state.has_buffer & (1 << k):
             continue
         rp = reproject_into_buffer(planes[k], inp.frame_tau[k], k, oq, pq[:, :3], radius[:, k], prm.depth_tol,
-                                   width, height, second(k))
+                                   width, height, second(k), snap=TENT_SNAP)
         b_num += rp.value[:, :3]
         b_w += rp.w
         if rp.value2 is not None:
