@@ -897,8 +897,8 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     aux[1].v = hit ? st.vy : (floatL)(0.0f);
     aux[2].v = bits_maskL((uint)c_on & any_ok) ? st.n_prev : (floatL)(0.0f);  // 0: no buffer reprojects
     aux[3].v = hit_q ? st.dq : (floatL)(0.0f);
+    const int p0 = y * width + xb;
     {
-        int p0 = y * width + xb;
         lanes_to_records(rw_b_tilde + p0, nvalid, bt[0].v, bt[1].v, bt[2].v, bt[3].v);
 #if NPLANES == 2
         lanes_to_records(rw_b_tilde2 + p0, nvalid, bt[4].v, bt[5].v, bt[6].v, bt[7].v);
@@ -906,30 +906,53 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         lanes_to_records(rw_f_tilde + p0, nvalid, f_acc[0], f_acc[1], f_acc[2], f_acc[3]);
         lanes_to_records(rw_aux + p0, nvalid, aux[0].v, aux[1].v, aux[2].v, aux[3].v);
     }
+    // The failure mask (bit k: buffer k failed x_c), the edge bits and e_0 = s_t - b~ (eq. 23) in lanes.
+    intL ok_bits = (bits_maskL(ok_k[0]) ? (intL)(1) : (intL)(0)) | (bits_maskL(ok_k[1]) ? (intL)(2) : (intL)(0)) |
+                   (bits_maskL(ok_k[2]) ? (intL)(4) : (intL)(0)) | (bits_maskL(ok_k[3]) ? (intL)(8) : (intL)(0));
+    IL fail;
+    fail.v = hit ? ~ok_bits & 0xF : (intL)(0);
+#ifdef EDGE_BITS
+    IL edges;
+    edges.v = (fail.v != 0 ? (intL)(1) : (intL)(0)) | (bits_maskL(right) ? (intL)(2) : (intL)(0)) |
+              (bits_maskL(down) ? (intL)(4) : (intL)(0));
+#endif
+#ifdef DYNAMIC
+    floatL s_r, s_g, s_b, s_w;
+    records_to_lanes(r_sample + p0, nvalid, &s_r, &s_g, &s_b, &s_w);
+    floatL e = has_b ? ((s_r - bt[0].v) + (s_g - bt[1].v) + (s_b - bt[2].v)) / 3.0f : (floatL)(0.0f);
+    // e·127 to 8 bits, saturated, rounded to nearest even (convert_char_sat_rte): |v| <= 128, so adding
+    // and taking away 1.5·2^23 rounds it to an integer exactly.
+    floatL v = clampL(e * 127.0f, -128.0f, 127.0f);
+    IL ev;
+    ev.v = convert_intL((v + 0x1.8p23f) - 0x1.8p23f);
+#endif
+#if defined(DYNAMIC) && defined(__ENDIAN_LITTLE__)
+    // Each pixel's char4 ring as a uint (component c in byte c): slot ring_slot replaced in lanes.
+    __global uint* ring = (__global uint*)rw_residual_ring + p0;
+    UL rings;
+#pragma unroll
+    for (int j = 0; j < LANES; ++j) rings.s[j] = ring[j < nvalid ? j : nvalid - 1];
+    const uint shift = 8u * (uint)ring_slot;
+    rings.v = (rings.v & ~(0xFFu << shift)) | ((as_uintL(ev.v) & 0xFFu) << shift);
+#endif
 #pragma unroll
     for (int j = 0; j < LANES; ++j) {
         if (j >= nvalid) continue;
-        int p = y * width + xb + j;
-        uint ok = ((ok_k[0] >> j) & 1u) | (((ok_k[1] >> j) & 1u) << 1) | (((ok_k[2] >> j) & 1u) << 2) |
-                  (((ok_k[3] >> j) & 1u) << 3);
-        uchar fail = ((c_on >> j) & 1) ? (uchar)(~ok & 0xFu) : (uchar)0;
-        rw_fail[p] = fail;
+        int p = p0 + j;
+        rw_fail[p] = (uchar)fail.s[j];
 #ifdef EDGE_BITS
-        rw_edges[p] = (uchar)((fail != 0) | (((right >> j) & 1u) << 1) | (((down >> j) & 1u) << 2));
+        rw_edges[p] = (uchar)edges.s[j];
 #endif
-#ifdef DYNAMIC
-        char4 ring = rw_residual_ring[p];
-        float e = 0.0f;
-        if (bt[3].s[j] > 0.0f) {
-            float3 d = r_sample[p].xyz - (float3)(bt[0].s[j], bt[1].s[j], bt[2].s[j]);
-            e = (d.x + d.y + d.z) / 3.0f;
-        }
-        char ev = convert_char_sat_rte(e * 127.0f);
-        if (ring_slot == 0) ring.x = ev;
-        else if (ring_slot == 1) ring.y = ev;
-        else if (ring_slot == 2) ring.z = ev;
-        else ring.w = ev;
-        rw_residual_ring[p] = ring;
+#if defined(DYNAMIC) && defined(__ENDIAN_LITTLE__)
+        ring[j] = rings.s[j];
+#elif defined(DYNAMIC)
+        char4 r4 = rw_residual_ring[p];
+        char c = (char)ev.s[j];
+        if (ring_slot == 0) r4.x = c;
+        else if (ring_slot == 1) r4.y = c;
+        else if (ring_slot == 2) r4.z = c;
+        else r4.w = c;
+        rw_residual_ring[p] = r4;
 #endif
     }
 }
