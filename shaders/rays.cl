@@ -14,8 +14,9 @@
 //
 // LANES rays per work-item (common/lanes.cl). Why on the device: NumPy's Philox standard_normal
 // took 7.8 ms per 512×384 frame on the host and the float32 ray build another 1.5 ms; this pass
-// does both in about 1.5 ms at LANES = 8 (PoCL does not vectorize a one-ray work-item that calls
-// log/sincos). LANES = 1 and 8 give the same bits (tests/test_rays.py).
+// does both in about 1.1 ms at LANES = 8 (PoCL does not vectorize a one-ray work-item that calls
+// log/sincos; ln and sincos are inline polynomials here, which took the pass from 1.5 ms). LANES = 1
+// and 8 give the same bits (tests/test_rays.py).
 
 #include "common/frame.cl"
 #include "common/lanes.cl"
@@ -78,16 +79,50 @@ inline void jitter_words_pairs(int j0, int quad, uint t, uint key0, uint key1, u
 }
 #endif
 
+// {{{ Box–Muller's ln and sincos, inline (the built-ins are library calls on PoCL: 40 % of the pass)
+
+// ln u for u in (0, 1]: u = m 2^e with m in [1/√2, √2), ln m = 2 atanh(t), t = (m − 1)/(m + 1),
+// |t| <= 0.172, as the odd series to t^9 (truncation below 3e-9 relative: u near 1 keeps its
+// relative precision, where r = sqrt(−2 ln u) is small).
+inline floatL ln_unit(floatL u) {
+    uintL b = as_uintL(u);
+    intL e = as_intL(b >> 23) - 127;
+    floatL m = as_floatL((b & 0x007fffffu) | 0x3f800000u);  // [1, 2)
+    intL big = m > 1.41421356f;
+    m = big ? m * 0.5f : m;
+    e = big ? e + 1 : e;
+    floatL t = (m - 1.0f) / (m + 1.0f), t2 = t * t;
+    floatL s = t * (2.0f + t2 * (0.66666667f + t2 * (0.4f + t2 * (0.28571429f + t2 * 0.22222222f))));
+    return convert_floatL(e) * 0.69314718f + s;
+}
+
+// (sin θ, cos θ) of θ = 2π w / 2^24 for the 24-bit integer w: the quadrant q = round(4 w / 2^24)
+// split off exactly in integers, a = θ − q π/2 in [−π/4, π/4] by one product, Taylor to a^9 and
+// a^10 (error below 2e-9 and 3e-8), then rotated by q.
+inline floatL sincos_turn24(uintL w, floatL* c) {
+    intL q = as_intL((w + (1u << 21)) >> 22);
+    floatL a = convert_floatL(as_intL(w) - (q << 22)) * (6.2831853071795865f / 16777216.0f);
+    floatL a2 = a * a;
+    floatL sa = a * (1.0f + a2 * (-1.6666667e-1f + a2 * (8.3333333e-3f + a2 * (-1.9841270e-4f + a2 * 2.7557319e-6f))));
+    floatL ca = 1.0f + a2 * (-0.5f + a2 * (4.1666667e-2f + a2 * (-1.3888889e-3f + a2 * (2.4801587e-5f
+              + a2 * -2.7557319e-7f))));
+    intL odd = (q & 1) != 0, neg_s = (q & 2) != 0, neg_c = ((q + 1) & 2) != 0;
+    floatL s = odd ? ca : sa, co = odd ? sa : ca;
+    *c = neg_c ? -co : co;
+    return neg_s ? -s : s;
+}
+
+// }}}
+
 // Step 1 (§6.4): the sample position x = x_c + φ_k + g, x_c the pixel center, g = σ·(r cos θ,
 // r sin θ), r = sqrt(−2 ln u1), θ = 2π u2 (Box–Muller), u1 in (0, 1] so ln u1 is finite.
 inline void sample_position(intL pix, intL k, uintL w_u1, uintL w_u2, float sigma, int width,
                             floatL* x, floatL* y) {
     const float inv24 = 1.0f / 16777216.0f;
     floatL u1 = convert_floatL(w_u1 >> 8) * inv24 + inv24;  // (0, 1]
-    floatL u2 = convert_floatL(w_u2 >> 8) * inv24;          // [0, 1)
-    floatL radius = sigma * sqrt(-2.0f * log(u1));
+    floatL radius = sigma * sqrt(-2.0f * ln_unit(u1));
     floatL c;
-    floatL s = sincos(6.2831853071795865f * u2, &c);
+    floatL s = sincos_turn24(w_u2 >> 8, &c);  // θ = 2π u2, u2 = (w_u2 >> 8) / 2^24 in [0, 1)
     floatL phx = PHI_X(k), phy = PHI_Y(k);
     // py = pix / width without a vector integer division (8 scalar divisions on a CPU): a float
     // quotient corrected by one step either way, exact for pix < 2^24.

@@ -141,3 +141,55 @@ def test_jitter_is_gaussian_and_independent(gpu, brick_pan):
     # Tails as a Gaussian's: |g_x| > 3σ for 0.27 % of samples (within 5 standard errors).
     p3 = np.mean(np.abs(a[:, 0]) > 3 * SIGMA_JITTER)
     assert abs(p3 - 0.0027) < 5 * np.sqrt(0.0027 / n), p3
+
+
+MATH_PROBE = r"""
+#include "rays.cl"
+// Box–Muller's inline ln and sincos (rays.cl ln_unit, sincos_turn24) for 24-bit words w, u = (w + 1) / 2^24.
+__kernel void probe_math(__global const uint* r_w, int n, __global float* rw_ln, __global float* rw_sin,
+                         __global float* rw_cos) {
+    int j0 = get_global_id(0) * LANES;
+    UL w;
+#pragma unroll
+    for (int l = 0; l < LANES; ++l) w.s[l] = r_w[min(j0 + l, n - 1)];
+    const float inv24 = 1.0f / 16777216.0f;
+    FL ln, s, c;
+    ln.v = ln_unit(convert_floatL(w.v) * inv24 + inv24);
+    s.v = sincos_turn24(w.v, &c.v);
+#pragma unroll
+    for (int l = 0; l < LANES; ++l) {
+        if (j0 + l >= n) continue;
+        rw_ln[j0 + l] = ln.s[l]; rw_sin[j0 + l] = s.s[l]; rw_cos[j0 + l] = c.s[l];
+    }
+}
+"""
+
+
+def test_inline_ln_and_sincos_match_float64(cl_gpu, brick_pan):
+    """rays.cl's inline ln (relative error under 3e-7) and sin/cos of 2π w / 2^24 (absolute under 2e-7)
+    against float64, over every 37th 24-bit word and the quadrants' edges; on every device and LANES."""
+    import warnings
+
+    import pyopencl as cl
+
+    from workbench.gpu.context import SHADER_DIR
+
+    r = renderer(brick_pan, (8, 8), cl_gpu)
+    opts = ([f"-I{SHADER_DIR}"] + [f"-D{k}={v}" for k, v in r.defines.items()] + [f"-DLANES={cl_gpu.lanes}"]
+            + cl_gpu.build_options)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        prg = cl.Program(cl_gpu.ctx, MATH_PROBE).build(options=opts)
+    edges = np.array([q * 2**21 + d for q in range(9) for d in (-1, 0, 1)])
+    w = np.unique(np.concatenate([np.arange(0, 2**24, 37), edges, [2**24 - 1]]).clip(0, 2**24 - 1)).astype(np.uint32)
+    n = len(w)
+    out = [cl_gpu.empty((n,), np.float32) for _ in range(3)]
+    prg.probe_math(cl_gpu.queue, (-(-n // cl_gpu.lanes),), None, cl_gpu.to_device(w).data, np.int32(n),
+                   *[o.data for o in out])
+    ln, s, c = (o.get().astype(np.float64) for o in out)
+    u = (w.astype(np.float64) + 1.0) / 2**24
+    want = np.log(u)
+    rel = np.abs(ln - want) / np.maximum(np.abs(want), 1e-30)
+    assert rel[w < 2**24 - 1].max() < 3e-7 and ln[w == 2**24 - 1][0] == 0.0, rel.max()
+    theta = 2 * np.pi * w.astype(np.float64) / 2**24
+    assert np.abs(s - np.sin(theta)).max() < 2e-7 and np.abs(c - np.cos(theta)).max() < 2e-7
