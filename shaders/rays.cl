@@ -83,7 +83,8 @@ inline void jitter_words_pairs(int j0, int quad, uint t, uint key0, uint key1, u
 
 // ln u for u in (0, 1]: u = m 2^e with m in [1/√2, √2), ln m = 2 atanh(t), t = (m − 1)/(m + 1),
 // |t| <= 0.172, as the odd series to t^9 (truncation below 3e-9 relative: u near 1 keeps its
-// relative precision, where r = sqrt(−2 ln u) is small).
+// relative precision, where r = sqrt(−2 ln u) is small). noise.cl's nz_log2 is the same series in
+// log2 units; not shared, since noise.cl is the ground truth's include (a change there rebuilds it).
 inline floatL ln_unit(floatL u) {
     uintL b = as_uintL(u);
     intL e = as_intL(b >> 23) - 127;

@@ -3,7 +3,10 @@ against the NumPy reference, and the jitter it draws held to the Gaussian of SPE
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
+import pyopencl as cl
 import pytest
 from reference import rays as ref
 from scipy import stats
@@ -11,6 +14,7 @@ from scipy import stats
 from conftest import cast_host, renderer
 from workbench.engine import rng
 from workbench.engine.alpha_table import PHI, SIGMA_JITTER
+from workbench.gpu.context import SHADER_DIR
 
 # Random123 kat_vectors, "philox4x32 10": (counter, key) -> output.
 KAT = [
@@ -168,12 +172,6 @@ __kernel void probe_math(__global const uint* r_w, int n, __global float* rw_ln,
 def test_inline_ln_and_sincos_match_float64(cl_gpu, brick_pan):
     """rays.cl's inline ln (relative error under 3e-7) and sin/cos of 2π w / 2^24 (absolute under 2e-7)
     against float64, over every 37th 24-bit word and the quadrants' edges; on every device and LANES."""
-    import warnings
-
-    import pyopencl as cl
-
-    from workbench.gpu.context import SHADER_DIR
-
     r = renderer(brick_pan, (8, 8), cl_gpu)
     opts = ([f"-I{SHADER_DIR}"] + [f"-D{k}={v}" for k, v in r.defines.items()] + [f"-DLANES={cl_gpu.lanes}"]
             + cl_gpu.build_options)

@@ -134,7 +134,8 @@ FM_INLINE floatL min_depthL(floatL a, floatL b, floatL c, floatL d, floatL fx, f
 
 // Reprojection of LANES points (camera-space X, Y, Z of frame tau_k) into buffer k: eq. 14 in texel
 // space, u = pi_{tau_k}(x) - phi_k - 1/2, the tent weights of radius R on the 2×2 nearest texels
-// (eq. 17; a texel within `snap` px of R weighs 0, tentL), and the one bilinear fetch that equals their 16-tap sum (eq. 18, 19 with SPEC §11):
+// (eq. 17; a texel within `snap` px of R weighs 0, tentL), and the one bilinear fetch that equals
+// their 16-tap sum (eq. 18, 19 with SPEC §11):
 // o_k = ((w10 + w11) / w_k, (w01 + w11) / w_k). The tent is separable, so these are
 // (wx1 / (wx0 + wx1), wy1 / (wy0 + wy1)) and w_k = (wx0 + wx1)(wy0 + wy1).
 // Lanes in lanes_on (bit j) that pass the frustum and depth tests add w_k b_k(.) to lane j of
@@ -926,7 +927,10 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
     IL ev;
     ev.v = convert_intL((v + 0x1.8p23f) - 0x1.8p23f);
 #endif
-#if defined(DYNAMIC) && defined(__ENDIAN_LITTLE__)
+#ifdef DYNAMIC
+#ifndef __ENDIAN_LITTLE__
+#error "gather.cl: the residual ring's slot is replaced in a uint per pixel, component c in byte c (little-endian devices)"
+#endif
     // Each pixel's char4 ring as a uint (component c in byte c): slot ring_slot replaced in lanes.
     __global uint* ring = (__global uint*)rw_residual_ring + p0;
     UL rings;
@@ -943,16 +947,8 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
 #ifdef EDGE_BITS
         rw_edges[p] = (uchar)edges.s[j];
 #endif
-#if defined(DYNAMIC) && defined(__ENDIAN_LITTLE__)
+#ifdef DYNAMIC
         ring[j] = rings.s[j];
-#elif defined(DYNAMIC)
-        char4 r4 = rw_residual_ring[p];
-        char c = (char)ev.s[j];
-        if (ring_slot == 0) r4.x = c;
-        else if (ring_slot == 1) r4.y = c;
-        else if (ring_slot == 2) r4.z = c;
-        else r4.w = c;
-        rw_residual_ring[p] = r4;
 #endif
     }
 }
