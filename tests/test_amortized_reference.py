@@ -541,7 +541,7 @@ __kernel void probe(__global const float2* r_s, __global const float* r_r, __glo
     floatL acc[4];  // r, g, b, w planes
     for (int c = 0; c < 4; ++c) acc[c] = (floatL)(0.0f);
     uint ok = reconstructL(r_k[j], (floatL)(r_s[j].x), (floatL)(r_s[j].y), (floatL)(1.0f), (floatL)(r_r[j]), snap, 1,
-                           r_intr, 4, 4, r_planes + (size_t)j * 4 * 16 * 4, 16, 0.5f, acc, 0);
+                           r_intr, 4, 4, r_planes + (size_t)j * 4 * 16 * 4, 16, 0.5f, acc, 0, 0, 0);
     rw_ok[j] = (ok & 1u) << r_k[j];
     FL a0, a1, a2, a3;
     a0.v = acc[0]; a1.v = acc[1]; a2.v = acc[2]; a3.v = acc[3];

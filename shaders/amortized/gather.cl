@@ -181,10 +181,23 @@ typedef int LightCtx;
 FM_INLINE uint finish_reconstructL(intL on, uint live, floatL md, floatL* v, floatL Z, floatL w, float depth_tol,
                                    floatL* acc, const LightCtx* lc);
 
+// Step 3's side-by-side texels of one buffer (reconstructL's pan path: two rows of LANES + 1
+// texels from b0 and b1), kept for step 2 of the same buffer. Step 2's x_q is x_c + phi_i, a quarter
+// pixel away, and its radius is half step 3's: without zoom its one texel (nearest sampling) is one
+// of step 3's 2×2, since floor(u + phi_i + 1/2) is floor(u) or floor(u) + 1. Under a pan step 2
+// then takes it from here (a row, or a row shifted by one lane): the same halves converted the same
+// way, so the same bits, without its loads and conversions (brick pan's gather 10 % faster).
+// One plane only: with RELIGHT's second plane kept as well the teapot's gather was 40 % slower.
+typedef struct {
+    int on, b0, b1;    // on: the pan path ran, its rows starting at texels b0 and b1
+    floatL a[4], c[4]; // each row's first LANES texels, channel planes
+    F4 ea, ec;         // each row's texel LANES
+} SideTexels;
+
 FM_INLINE uint reconstructL(int k, floatL X, floatL Y, floatL Z, floatL R, float snap, int lanes_on,
                          __global const float4* intr, int width, int height,
                          __global const half* r_buffers, int npx, float depth_tol, floatL* acc,
-                         const LightCtx* lc) {
+                         const LightCtx* lc, SideTexels* keep, const SideTexels* have) {
     const float phx = phi_x(k), phy = phi_y(k);
     __global const float* in = (__global const float*)intr;
     floatL iz = inv_depthL(Z);
@@ -227,6 +240,18 @@ FM_INLINE uint reconstructL(int k, floatL X, floatL Y, floatL Z, floatL R, float
     if ((exact & live) == live) {
         int a0 = i00.s[0];
         int contiguous = mask_bitsL(i00.v == a0 + LANE_IOTA) == LANES_ALL;
+#if NPLANES == 1
+        if (have && have->on && contiguous &&
+            (a0 == have->b0 || a0 == have->b0 + 1 || a0 == have->b1 || a0 == have->b1 + 1)) {
+            // step 2 under a pan: the texels step 3 read (SideTexels)
+#pragma unroll
+            for (int c = 0; c < 4; ++c)
+                v[c] = a0 == have->b0 ? have->a[c] : a0 == have->b0 + 1 ? SHIFT_IN(have->a[c], have->ea.s[c])
+                     : a0 == have->b1 ? have->c[c] : SHIFT_IN(have->c[c], have->ec.s[c]);
+            md = v[3];
+            return finish_reconstructL(on, live, md, v, Z, w, depth_tol, acc, lc);
+        }
+#endif
         {
             __global const ulong* ub = (__global const ulong*)(r_buffers + (size_t)k * npx * 4);
             if (contiguous) {
@@ -273,6 +298,13 @@ FM_INLINE uint reconstructL(int k, floatL X, floatL Y, floatL Z, floatL R, float
             floatL pa[4], pc[4];
             texel_planesL(ta.v, pa);
             texel_planesL(tc.v, pc);
+#if NPLANES == 1
+            if (keep) {
+                keep->on = 1; keep->b0 = b0; keep->b1 = b1; keep->ea = e0; keep->ec = e1;
+#pragma unroll
+                for (int c = 0; c < 4; ++c) { keep->a[c] = pa[c]; keep->c[c] = pc[c]; }
+            }
+#endif
 #pragma unroll
             for (int c = 0; c < 4; ++c) {
                 floatL a = pa[c], cc = pc[c];
@@ -881,10 +913,12 @@ __kernel void gather(__global const float4* r_p_center, __global const float4* r
         ok_k[k] = 0;
         if (!(has_buffer & (1 << k)) || !(c_on | q_on)) continue;
         floatL R = st.r[k];
+        SideTexels side;  // step 3's texels of buffer k, for step 2 (pans)
+        side.on = 0;
         ok_k[k] = reconstructL(k, st.pc[k].x, st.pc[k].y, st.pc[k].z, 2.0f * R, 0.0f, c_on3,
-                               r_lanes, width, height, r_buffers, npx, depth_tol, f_acc, step3);
+                               r_lanes, width, height, r_buffers, npx, depth_tol, f_acc, step3, &side, 0);
         reconstructL(k, st.pq[k].x, st.pq[k].y, st.pq[k].z, R, TENT_SNAP, q_on,
-                     r_lanes, width, height, r_buffers, npx, depth_tol, b_acc, 0);
+                     r_lanes, width, height, r_buffers, npx, depth_tol, b_acc, 0, 0, &side);
     }
     // Per pixel: b~ = sum w b / sum w (eq. 18), the failure mask, what "update" needs, e_0 (eq. 23).
     uint any_ok = ok_k[0] | ok_k[1] | ok_k[2] | ok_k[3];
