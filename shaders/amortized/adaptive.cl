@@ -104,7 +104,25 @@ void adaptive_compact(__global const uchar* r_fail, __global const int* r_group_
     scan_local(s);
     int next = r_group_base[get_group_id(0)] + s[lid];
     int p0 = gid * ADAPTIVE_CHUNK, p1 = min(p0 + ADAPTIVE_CHUNK, n);
-    for (int p = p0; p < p1; ++p) {
+    // A whole chunk by words of four pixels: a word with no failure (most) stores four -1 at once.
+    int p = p0;
+    if (p1 == p0 + ADAPTIVE_CHUNK) {
+        __global const uint* w = (__global const uint*)(r_fail + p0);
+        for (int j = 0; j < ADAPTIVE_CHUNK / 4; ++j) {
+            if (w[j] == 0u) {
+                ((__global int4*)(rw_extra_base + p0))[j] = (int4)(-1);
+                continue;
+            }
+            for (int q = p0 + 4 * j; q < p0 + 4 * j + 4; ++q) {
+                uint f = r_fail[q];
+                rw_extra_base[q] = f ? next : -1;
+                for (int k = 0; k < 4; ++k)
+                    if ((f >> k) & 1u) rw_items[next++] = 4 * q + k;
+            }
+        }
+        return;
+    }
+    for (; p < p1; ++p) {
         uint f = r_fail[p];
         rw_extra_base[p] = f ? next : -1;
         for (int k = 0; k < 4; ++k)
