@@ -166,11 +166,28 @@ __kernel void rays(__global const float4* r_frame, __global const int* r_items, 
     float4 intr = r_frame[FR_INTR];
     floatL a = (x - intr.z) / intr.x, b = (y - intr.w) / intr.y;
     float3 r0 = r_frame[FR_CAM + 0].xyz, r1 = r_frame[FR_CAM + 1].xyz, r2 = r_frame[FR_CAM + 2].xyz;
-    float dx[LANES], dy[LANES], dz[LANES];
-    vstoreL(a * r0.x + b * r1.x + r2.x, 0, dx);
-    vstoreL(a * r0.y + b * r1.y + r2.y, 0, dy);
-    vstoreL(a * r0.z + b * r1.z + r2.z, 0, dz);
+    floatL ddx = a * r0.x + b * r1.x + r2.x, ddy = a * r0.y + b * r1.y + r2.y, ddz = a * r0.z + b * r1.z + r2.z;
     float3 eye = r_frame[FR_EYE].xyz;
+#if LANES == 8 && defined(__clang__)
+    if (j0 + LANES <= n) {  // a whole run: the 8 rays' 48 floats as six vector stores
+        typedef float __attribute__((ext_vector_type(8), aligned(4))) float8u;  // any alignment
+        __global float8u* o = (__global float8u*)(rw_rays + 6 * (size_t)j0);
+        float8 e = (float8)(eye.x, eye.y, eye.z, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f);
+        float16 xy = __builtin_shufflevector(ddx, ddy, 0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15);
+        float8 z = ddz;
+        o[0] = (float8)(e.s0, e.s1, e.s2, xy.s0, xy.s1, z.s0, e.s0, e.s1);
+        o[1] = (float8)(e.s2, xy.s2, xy.s3, z.s1, e.s0, e.s1, e.s2, xy.s4);
+        o[2] = (float8)(xy.s5, z.s2, e.s0, e.s1, e.s2, xy.s6, xy.s7, z.s3);
+        o[3] = (float8)(e.s0, e.s1, e.s2, xy.s8, xy.s9, z.s4, e.s0, e.s1);
+        o[4] = (float8)(e.s2, xy.sa, xy.sb, z.s5, e.s0, e.s1, e.s2, xy.sc);
+        o[5] = (float8)(xy.sd, z.s6, e.s0, e.s1, e.s2, xy.se, xy.sf, z.s7);
+        return;
+    }
+#endif
+    float dx[LANES], dy[LANES], dz[LANES];
+    vstoreL(ddx, 0, dx);
+    vstoreL(ddy, 0, dy);
+    vstoreL(ddz, 0, dz);
     for (int l = 0; l < LANES && j0 + l < n; ++l) {
         __global float* o = rw_rays + 6 * (size_t)(j0 + l);
         o[0] = eye.x;
