@@ -33,6 +33,7 @@
 #include "common/fastmath.cl"
 #include "common/lanes.cl"
 #include "common/records.cl"  // records_to_lanes: a run of pixels' float4 records
+#include "common/masks.cl"    // mask_bitsL
 
 #define K 4
 
@@ -48,6 +49,7 @@ typedef ushort __attribute__((ext_vector_type(8), aligned(2))) ushort8u;
 typedef uchar __attribute__((ext_vector_type(8), aligned(1))) uchar8u;
 typedef float __attribute__((ext_vector_type(8), aligned(4))) float8u;
 #define STORE_U(T, p, i) (((__global T*)(p))[(i)])
+#define LOAD_U(T, p) (*(__global const T*)(p))
 #endif
 
 FM_INLINE void store_half4(__global half* base, int p, float4 v) {
@@ -122,15 +124,28 @@ __kernel void update(__global const float4* r_sample,
         records_to_lanes(r_aux + p0, nvalid, &vx.v, &vy.v, &np.v, &dq.v);
         records_to_lanes(r_f_tilde + p0, nvalid, &ftr.v, &ftg.v, &ftb.v, &ftw.v);
     }
-#pragma unroll
-    for (int j = 0; j < LANES; ++j) {
-        int p = row + fm_imin(xb + j, width - 1);
-        fl.s[j] = r_fail[p];
-        base.s[j] = r_extra_base[p];
-        any_extra |= base.s[j] >= 0;
+#if LANES == 8 && defined(__clang__)
+    if (nvalid == LANES) {  // a whole run: vector loads
+        const int p0 = row + xb;
+        fl.v = convert_int8(LOAD_U(uchar8u, r_fail + p0));
+        base.v = as_int8(LOAD_U(uint8u, r_extra_base + p0));
+        any_extra = mask_bitsL(base.v >= 0) != 0u;
 #ifdef DYNAMIC
-        eps.s[j] = r_eps_hat[p];
+        eps.v = LOAD_U(float8u, r_eps_hat + p0);
 #endif
+    } else
+#endif
+    {
+#pragma unroll
+        for (int j = 0; j < LANES; ++j) {
+            int p = row + fm_imin(xb + j, width - 1);
+            fl.s[j] = r_fail[p];
+            base.s[j] = r_extra_base[p];
+            any_extra |= base.s[j] >= 0;
+#ifdef DYNAMIC
+            eps.s[j] = r_eps_hat[p];
+#endif
+        }
     }
     floatL n_prev = np.v;
 
