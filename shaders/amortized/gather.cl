@@ -55,7 +55,8 @@
 // converted by texel_planesL, common/half.cl), per-lane loops to build lane masks (mask_bitsL). Lanes past the
 // row's end compute on the last pixel and are not stored. A reconstruction whose live lanes all
 // fetch exactly on a texel (r <= 1/2: step 2 without zoom) reads one texel instead of four; one
-// whose lanes' 2×2 blocks lie side by side (a pan) reads each row's LANES + 1 texels once.
+// whose lanes' 2×2 blocks lie side by side (a pan) reads each row's LANES + 1 texels once, and
+// step 2 of the same buffer takes its one texel from those rows (SideTexels).
 // Held to the float64 reference at both LANES (tests/test_amortized_reference.py).
 
 #include "common/frame.cl"
