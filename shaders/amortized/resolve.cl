@@ -57,6 +57,9 @@ inline float3 center_in_prev(__global const float4* fr_now, __global const float
 inline uint unorm_q(float c, float scale) {  // rint(clamp(c, 0, 1) scale), half to even (the 2^23 add)
     return (uint)((fm_min(fm_max(c, 0.0f), 1.0f) * scale + 0x1p23f) - 0x1p23f);
 }
+FM_INLINE uintL unorm_qL(floatL c, float scale) {  // unorm_q in lanes: the same operations
+    return convert_uintL((minL(maxL(c, (floatL)(0.0f)), (floatL)(1.0f)) * scale + 0x1p23f) - 0x1p23f);
+}
 #pragma OPENCL FP_CONTRACT ON
 inline uint pack_rgb(float3 c) {
     return unorm_q(c.x, 2047.0f) | (unorm_q(c.y, 2047.0f) << 11) | (unorm_q(c.z, 1023.0f) << 22);
@@ -314,6 +317,27 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_edg
     if (unstable)
         resolve_lanes(unstable, r_color, r_p_sample, r_n_sample, r_frame_now, r_frame_prev, r_history, width, height,
                       beta, depth_tol, xb, y, &fr.v, &fg.v, &fb.v);
+#if LANES == 8 && defined(__clang__)
+    if (nvalid == LANES) {  // a whole run: the same values in lanes, vector stores (element-aligned: any width)
+        typedef uint __attribute__((ext_vector_type(8), aligned(4))) uint8u;
+        typedef ushort __attribute__((ext_vector_type(8), aligned(2))) ushort8u;
+        typedef float __attribute__((ext_vector_type(8), aligned(4))) float8u;
+        const int p0 = y * width + xb;
+        floatL px, py, pz, pw, nx, ny, nz, nw;
+        records_to_lanes(r_p_sample + p0, LANES, &px, &py, &pz, &pw);
+        records_to_lanes(r_n_sample + p0, LANES, &nx, &ny, &nz, &nw);
+        float8 r = fr.v, g = fg.v, b = fb.v;
+        *(__global uint8u*)((__global uint*)rw_history + p0) =
+            unorm_qL(r, 2047.0f) | (unorm_qL(g, 2047.0f) << 11) | (unorm_qL(b, 1023.0f) << 22);
+        *(__global ushort8u*)((__global ushort*)rw_history + 2 * width * height + p0) =
+            convert_ushort8(float_to_halfL(convert_intL(pw) >= 0 ? nw : (floatL)(DEPTH_MAX)));  // its depth
+        __global float8u* co = (__global float8u*)(rw_color_out + 3 * p0);
+        co[0] = (float8)(r.s0, g.s0, b.s0, r.s1, g.s1, b.s1, r.s2, g.s2);
+        co[1] = (float8)(b.s2, r.s3, g.s3, b.s3, r.s4, g.s4, b.s4, r.s5);
+        co[2] = (float8)(g.s5, b.s5, r.s6, g.s6, b.s6, r.s7, g.s7, b.s7);
+        return;
+    }
+#endif
 #pragma unroll
     for (int j = 0; j < LANES; ++j) {
         if (j >= nvalid) continue;
