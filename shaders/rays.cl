@@ -20,6 +20,7 @@
 
 #include "common/frame.cl"
 #include "common/lanes.cl"
+#include "common/records.cl"  // float8u: element-aligned vectors for a whole run's stores
 
 #define PHILOX_M0 0xD2511F53u
 #define PHILOX_M1 0xCD9E8D57u
@@ -170,7 +171,6 @@ __kernel void rays(__global const float4* r_frame, __global const int* r_items, 
     float3 eye = r_frame[FR_EYE].xyz;
 #if LANES == 8 && defined(__clang__)
     if (j0 + LANES <= n) {  // a whole run: the 8 rays' 48 floats as six vector stores
-        typedef float __attribute__((ext_vector_type(8), aligned(4))) float8u;  // any alignment
         __global float8u* o = (__global float8u*)(rw_rays + 6 * (size_t)j0);
         float8 e = (float8)(eye.x, eye.y, eye.z, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f);
         float16 xy = __builtin_shufflevector(ddx, ddy, 0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15);

@@ -105,7 +105,6 @@ void adaptive_compact(__global const uchar* r_fail, __global const int* r_group_
     int next = r_group_base[get_group_id(0)] + s[lid];
     int p0 = gid * ADAPTIVE_CHUNK, p1 = min(p0 + ADAPTIVE_CHUNK, n);
     // A whole chunk by words of four pixels: a word with no failure (most) stores four -1 at once.
-    int p = p0;
     if (p1 == p0 + ADAPTIVE_CHUNK) {
         __global const uint* w = (__global const uint*)(r_fail + p0);
         for (int j = 0; j < ADAPTIVE_CHUNK / 4; ++j) {
@@ -122,7 +121,7 @@ void adaptive_compact(__global const uchar* r_fail, __global const int* r_group_
         }
         return;
     }
-    for (; p < p1; ++p) {
+    for (int p = p0; p < p1; ++p) {
         uint f = r_fail[p];
         rw_extra_base[p] = f ? next : -1;
         for (int k = 0; k < 4; ++k)

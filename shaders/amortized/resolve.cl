@@ -318,10 +318,7 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_edg
         resolve_lanes(unstable, r_color, r_p_sample, r_n_sample, r_frame_now, r_frame_prev, r_history, width, height,
                       beta, depth_tol, xb, y, &fr.v, &fg.v, &fb.v);
 #if LANES == 8 && defined(__clang__)
-    if (nvalid == LANES) {  // a whole run: the same values in lanes, vector stores (element-aligned: any width)
-        typedef uint __attribute__((ext_vector_type(8), aligned(4))) uint8u;
-        typedef ushort __attribute__((ext_vector_type(8), aligned(2))) ushort8u;
-        typedef float __attribute__((ext_vector_type(8), aligned(4))) float8u;
+    if (nvalid == LANES) {  // a whole run: the same values in lanes, vector stores (common/records.cl's types)
         const int p0 = y * width + xb;
         floatL px, py, pz, pw, nx, ny, nz, nw;
         records_to_lanes(r_p_sample + p0, LANES, &px, &py, &pz, &pw);

@@ -42,12 +42,7 @@
 #pragma OPENCL FP_CONTRACT ON
 
 #if LANES == 8 && defined(__clang__)
-// Vectors of element alignment (clang's ext_vector_type, as immintrin.h's unaligned types): a run's
-// stores at any width, one vector store each instead of LANES scalar ones (8 % faster on PoCL).
-typedef uint __attribute__((ext_vector_type(8), aligned(4))) uint8u;
-typedef ushort __attribute__((ext_vector_type(8), aligned(2))) ushort8u;
-typedef uchar __attribute__((ext_vector_type(8), aligned(1))) uchar8u;
-typedef float __attribute__((ext_vector_type(8), aligned(4))) float8u;
+// A whole run's loads and stores through common/records.cl's element-aligned vectors (any width).
 #define STORE_U(T, p, i) (((__global T*)(p))[(i)])
 #define LOAD_U(T, p) (*(__global const T*)(p))
 #endif

@@ -8,11 +8,23 @@
 // A whole run (n = LANES) at LANES 8 under clang (PoCL) is a 4×8 transpose in registers by
 // shuffles; lane by lane through unions (the other forms, and a row's last run) it is 32 scalar
 // moves through memory each way.
+//
+// uint8u, ushort8u, uchar8u, float8u (LANES 8 under clang): vectors of element alignment (clang's
+// ext_vector_type with `aligned`, as immintrin.h's unaligned types), for a whole run's loads and
+// stores of other arrays: one vector access at any width instead of LANES scalar ones (update,
+// resolve, rays).
 
 #ifndef RECORDS_CL
 #define RECORDS_CL
 
 #include "common/lanes.cl"
+
+#if LANES == 8 && defined(__clang__)
+typedef uint __attribute__((ext_vector_type(8), aligned(4))) uint8u;
+typedef ushort __attribute__((ext_vector_type(8), aligned(2))) ushort8u;
+typedef uchar __attribute__((ext_vector_type(8), aligned(1))) uchar8u;
+typedef float __attribute__((ext_vector_type(8), aligned(4))) float8u;
+#endif
 
 LANE_INLINE void records_to_lanes_s(__global const float4* r, int stride, int n, floatL* x, floatL* y, floatL* z,
                                     floatL* w) {
