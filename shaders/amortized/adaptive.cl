@@ -95,6 +95,15 @@ void adaptive_scan(__global int* rw_group_sum, __global int* rw_total, int n_gro
     if (lid == 0) rw_total[0] = carry;
 }
 
+// Pixel p's base (-1 without a failure) and its items from *next on, k ascending.
+inline void compact_pixel(__global const uchar* r_fail, __global int* rw_extra_base, __global int* rw_items, int p,
+                          int* next) {
+    uint f = r_fail[p];
+    rw_extra_base[p] = f ? *next : -1;
+    for (int k = 0; k < 4; ++k)
+        if ((f >> k) & 1u) rw_items[(*next)++] = 4 * p + k;
+}
+
 __kernel __attribute__((reqd_work_group_size(ADAPTIVE_GROUP, 1, 1)))
 void adaptive_compact(__global const uchar* r_fail, __global const int* r_group_base, __global int* rw_extra_base,
                       __global int* rw_items, int n) {
@@ -112,19 +121,9 @@ void adaptive_compact(__global const uchar* r_fail, __global const int* r_group_
                 ((__global int4*)(rw_extra_base + p0))[j] = (int4)(-1);
                 continue;
             }
-            for (int q = p0 + 4 * j; q < p0 + 4 * j + 4; ++q) {
-                uint f = r_fail[q];
-                rw_extra_base[q] = f ? next : -1;
-                for (int k = 0; k < 4; ++k)
-                    if ((f >> k) & 1u) rw_items[next++] = 4 * q + k;
-            }
+            for (int q = p0 + 4 * j; q < p0 + 4 * j + 4; ++q) compact_pixel(r_fail, rw_extra_base, rw_items, q, &next);
         }
         return;
     }
-    for (int p = p0; p < p1; ++p) {
-        uint f = r_fail[p];
-        rw_extra_base[p] = f ? next : -1;
-        for (int k = 0; k < 4; ++k)
-            if ((f >> k) & 1u) rw_items[next++] = 4 * p + k;
-    }
+    for (int p = p0; p < p1; ++p) compact_pixel(r_fail, rw_extra_base, rw_items, p, &next);
 }

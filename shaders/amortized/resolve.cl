@@ -328,10 +328,7 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_edg
             unorm_qL(r, 2047.0f) | (unorm_qL(g, 2047.0f) << 11) | (unorm_qL(b, 1023.0f) << 22);
         *(__global ushort8u*)((__global ushort*)rw_history + 2 * width * height + p0) =
             convert_ushort8(float_to_halfL(convert_intL(pw) >= 0 ? nw : (floatL)(DEPTH_MAX)));  // its depth
-        __global float8u* co = (__global float8u*)(rw_color_out + 3 * p0);
-        co[0] = (float8)(r.s0, g.s0, b.s0, r.s1, g.s1, b.s1, r.s2, g.s2);
-        co[1] = (float8)(b.s2, r.s3, g.s3, b.s3, r.s4, g.s4, b.s4, r.s5);
-        co[2] = (float8)(g.s5, b.s5, r.s6, g.s6, b.s6, r.s7, g.s7, b.s7);
+        rgb_run_store(rw_color_out + 3 * p0, r, g, b);
         return;
     }
 #endif

@@ -255,10 +255,7 @@ __kernel void update(__global const float4* r_sample,
         STORE_U(uint8u, plane_i2 + p0, 0) = g0.v;
         STORE_U(ushort8u, plane_i3 + p0, 0) = convert_ushort8(g1.v);
 #endif
-        float8 r = cr.v, g = cg.v, b = cb.v;  // rgb interleaved: 24 floats
-        STORE_U(float8u, rw_color + 3 * p0, 0) = (float8)(r.s0, g.s0, b.s0, r.s1, g.s1, b.s1, r.s2, g.s2);
-        STORE_U(float8u, rw_color + 3 * p0, 1) = (float8)(b.s2, r.s3, g.s3, b.s3, r.s4, g.s4, b.s4, r.s5);
-        STORE_U(float8u, rw_color + 3 * p0, 2) = (float8)(g.s5, b.s5, r.s6, g.s6, b.s6, r.s7, g.s7, b.s7);
+        rgb_run_store(rw_color + 3 * p0, cr.v, cg.v, cb.v);
         STORE_U(uchar8u, rw_n_next + p0, 0) = convert_uchar8(convert_int8(nn.v));
         STORE_U(float8u, rw_alpha + p0, 0) = al.v;
         STORE_U(uchar8u, rw_evals + p0, 0) = convert_uchar8(ev.v);

@@ -24,6 +24,14 @@ typedef uint __attribute__((ext_vector_type(8), aligned(4))) uint8u;
 typedef ushort __attribute__((ext_vector_type(8), aligned(2))) ushort8u;
 typedef uchar __attribute__((ext_vector_type(8), aligned(1))) uchar8u;
 typedef float __attribute__((ext_vector_type(8), aligned(4))) float8u;
+
+// A whole run's rgb as the 24 packed floats r0 g0 b0 r1 .. b7 at p (an (H, W, 3) image's row).
+LANE_INLINE void rgb_run_store(__global float* p, float8 r, float8 g, float8 b) {
+    __global float8u* o = (__global float8u*)p;
+    o[0] = (float8)(r.s0, g.s0, b.s0, r.s1, g.s1, b.s1, r.s2, g.s2);
+    o[1] = (float8)(b.s2, r.s3, g.s3, b.s3, r.s4, g.s4, b.s4, r.s5);
+    o[2] = (float8)(g.s5, b.s5, r.s6, g.s6, b.s6, r.s7, g.s7, b.s7);
+}
 #endif
 
 LANE_INLINE void records_to_lanes_s(__global const float4* r, int stride, int n, floatL* x, floatL* y, floatL* z,
