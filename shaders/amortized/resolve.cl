@@ -320,9 +320,9 @@ __kernel void resolve(__global const float* r_color, __global const uchar* r_edg
 #if LANES == 8 && defined(__clang__)
     if (nvalid == LANES) {  // a whole run: the same values in lanes, vector stores (common/records.cl's types)
         const int p0 = y * width + xb;
-        floatL px, py, pz, pw, nx, ny, nz, nw;
-        records_to_lanes(r_p_sample + p0, LANES, &px, &py, &pz, &pw);
-        records_to_lanes(r_n_sample + p0, LANES, &nx, &ny, &nz, &nw);
+        floatL pw, nw, unused;  // the samples' objects and depths (records' w)
+        records_to_lanes(r_p_sample + p0, LANES, &unused, &unused, &unused, &pw);
+        records_to_lanes(r_n_sample + p0, LANES, &unused, &unused, &unused, &nw);
         float8 r = fr.v, g = fg.v, b = fb.v;
         *(__global uint8u*)((__global uint*)rw_history + p0) =
             unorm_qL(r, 2047.0f) | (unorm_qL(g, 2047.0f) << 11) | (unorm_qL(b, 1023.0f) << 22);

@@ -61,8 +61,9 @@ FM_INLINE floatL alpha_tau_b(__global const float* slice, int n_v, floatL vx, fl
     IL ia, ib, ic, id;
     ia.v = y0 * n_v + x0; ib.v = y0 * n_v + x1; ic.v = y1 * n_v + x0; id.v = y1 * n_v + x1;
     FL a, b, c, d;
-    if (mask_bitsL((ia.v == ia.s[0]) & (id.v == id.s[0])) == LANES_ALL) {
-        // every lane in one cell of the slice (a pan: one velocity for the whole run): four loads
+    // x0, y0 lie in [0, n_v - 1] (clampL takes NaN to 0), so one tap a means one cell: every lane in
+    // it (a pan: one velocity for the whole run) reads the four taps once.
+    if (mask_bitsL(ia.v == ia.s[0]) == LANES_ALL) {
         a.v = (floatL)(slice[ia.s[0]]); b.v = (floatL)(slice[ib.s[0]]);
         c.v = (floatL)(slice[ic.s[0]]); d.v = (floatL)(slice[id.s[0]]);
     } else {
