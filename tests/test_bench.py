@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import statistics
 
 import numpy as np
 import pytest
@@ -254,11 +255,30 @@ def test_profile_repeats_are_interleaved_runs_and_medians_of_their_medians(monke
         assert by[k]["repeats"] == 3
         assert by[k]["ms_per_frame"] == pytest.approx(3 * (11.0 + base))  # shade + gather = 3 ms
         assert by[k]["ms_gather"] == pytest.approx(2 * (11.0 + base))
-    assert by["amortized"]["ms_vs_noaa"] == pytest.approx(by["amortized"]["ms_per_frame"] / by["noaa"]["ms_per_frame"])
+    # × noaa frame by frame: each run's median of a(t) / noaa(t) (101, 51, 34.3; 11, 10.1, 9.3; 26, 6, 5.8),
+    # the median over the runs; the ratio of the ms columns beside it
+    assert by["amortized"]["ms_vs_noaa"] == pytest.approx(111 / 11)
+    assert by["amortized"]["ms_vs_noaa_of_medians"] == pytest.approx(by["amortized"]["ms_per_frame"]
+                                                                     / by["noaa"]["ms_per_frame"])
     # the ratio run by run (each run's medians: 3 · (2, 11, 20) and 3 · (102, 111, 120)): its spread
     assert by["amortized"]["ms_vs_noaa_lo"] == pytest.approx(120 / 20)
     assert by["amortized"]["ms_vs_noaa_hi"] == pytest.approx(102 / 2)
     assert by["noaa"]["ms_vs_noaa_lo"] == by["noaa"]["ms_vs_noaa_hi"] == pytest.approx(1.0)
+
+
+def test_paired_ratio_under_a_load_change():
+    """× noaa pairs each frame with noaa's of the same frame (rendered beside it): a load change part
+    way through a run (both methods 2× slower from one frame on) leaves it at the true 1.25, where the
+    ratio of the two medians falls on either side of the change (here 100 / 40 = 2.5)."""
+    noaa = {t: 40.0 if t <= 12 else 80.0 for t in range(25)}
+    amortized = {t: 1.25 * (40.0 if t <= 11 else 80.0) for t in range(25)}  # frame 12 under the load already
+    assert statistics.median(amortized.values()) / statistics.median(noaa.values()) == pytest.approx(2.5)
+    med, lo, hi = bench.paired_ratio([amortized], [noaa])
+    assert med == lo == hi == pytest.approx(1.25)
+    # over runs: the median of the runs' medians, and their spread; frames one method lacks are not paired
+    med, lo, hi = bench.paired_ratio([amortized, {0: 30.0, 1: 30.0, 99: 1.0}], [noaa, {0: 20.0, 1: 20.0}])
+    assert (med, lo, hi) == pytest.approx((1.375, 1.25, 1.5))
+    assert bench.paired_ratio([{0: 1.0}], [{1: 1.0}]) is None
 
 
 def test_bad_repeats(tmp_path, capsys):

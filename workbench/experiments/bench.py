@@ -201,6 +201,25 @@ def run_median(runs: list[list[Any]], value: Any) -> float:
     return statistics.median(statistics.median(value(x) for x in run) for run in runs)
 
 
+def paired_ratio(runs_a: list[dict[int, float]], runs_b: list[dict[int, float]]) -> tuple[float, float, float] | None:
+    """A method's cost over another's, frame by frame: per run the median over the frames both
+    rendered of a(t) / b(t), then (median, lowest, highest) over the runs; None without such frames.
+
+    An interleaved run renders frame t of every method back to back, so a(t) and b(t) meet the
+    same load. The ratio of the two methods' medians does not pair them: when the machine's load
+    changes part way through a run, each median can fall on a different side of the change.
+    Measured on brick pan (512×384, PoCL): frames 7-17 of 24 about 1.6× slower for both methods;
+    the medians' ratio was 1.32, the median of the frames' ratios 1.24."""
+    per_run = []
+    for a, b in zip(runs_a, runs_b):
+        r = [a[t] / b[t] for t in a if t in b and b[t] > 0]
+        if r:
+            per_run.append(statistics.median(r))
+    if not per_run:
+        return None
+    return statistics.median(per_run), min(per_run), max(per_run)
+
+
 def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
     """One row per setting: quality from the first run, cost as medians over runs of per-run medians."""
     w, h = sb.session.size
@@ -237,12 +256,21 @@ def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
         for p in passes:
             row[f"ms_{p}"] = run_median(per_run, lambda r, p=p: r.passes.get(p, 0.0))
         rows.append(row)
+    # × noaa and × ss4: frame by frame within each run (paired_ratio); the ratio of the ms columns
+    # beside them as *_of_medians.
+    def per_frame(label: str, value: Any) -> list[dict[int, float]]:
+        return [{r.frame: value(r) for r in res.rows if r.method == label and value(r) is not None}
+                for res in sb.runs]
+
     by = {r["method"]: r for r in rows}
     for r in rows:
         for ref in ("noaa", "ss4"):
             b = by.get(ref)
-            r[f"ms_vs_{ref}"] = r["ms_per_frame"] / b["ms_per_frame"] if b else None
-            r[f"wall_vs_{ref}"] = r["wall_ms_per_frame"] / b["wall_ms_per_frame"] if b else None
+            for col, value, median_col in (("ms", lambda x: x.ms, "ms_per_frame"),
+                                           ("wall", lambda x: x.wall_ms, "wall_ms_per_frame")):
+                pr = paired_ratio(per_frame(r["method"], value), per_frame(ref, value)) if b else None
+                r[f"{col}_vs_{ref}"] = pr[0] if pr else None
+                r[f"{col}_vs_{ref}_of_medians"] = r[median_col] / b[median_col] if b and b[median_col] else None
     return rows
 
 
@@ -317,12 +345,13 @@ def bars(rows: list[dict[str, Any]]) -> list[str]:
             v = a.get(f"{col}_vs_ss4")
             if v is not None:
                 out.append(f"{'PASS' if v <= 1 / 8 else 'FAIL'} {s}: {1 / v:.1f}x faster than ss4 per frame, "
-                           f"{what} (bar 8x)")
+                           f"{what}, median of the frame-by-frame ratios (bar 8x)")
             else:
                 out.append(f"NOT TESTED {s}: 8x faster than ss4 per frame, {what} (no ss4 in this session)")
             v = a.get(f"{col}_vs_noaa")
             if v is not None:
-                out.append(f"{'PASS' if v <= 1.5 else 'FAIL'} {s}: {v:.2f}x noaa's frame time, {what} (bar 1.5)")
+                out.append(f"{'PASS' if v <= 1.5 else 'FAIL'} {s}: {v:.2f}x noaa's frame time, {what}, median of the "
+                           f"frame-by-frame ratios (bar 1.5)")
             else:
                 out.append(f"NOT TESTED {s}: at most 1.5x noaa's frame time, {what} (no noaa in this session)")
         others = [r for r in srows if r["key"] != "amortized" and r["psnr"] is not None]
@@ -387,8 +416,13 @@ def pass_table(rows: list[dict[str, Any]], methods: tuple[str, ...] = ("amortize
     return md_table(["session", "method", "pass", "ms", "% of passes"], lines)
 
 
+RATIO_NOTE = ("× noaa and × ss4: each frame's sum of passes (wall time likewise) against the same frame of noaa "
+              "(ss4) rendered beside it in the interleaved run, the median of those ratios, median over the runs "
+              "(paired_ratio); ms/frame is each setting's own median, so the ratio of two ms/frame figures can differ.")
+
+
 def markdown(rows: list[dict[str, Any]], bar_lines: list[str], rate: dict[str, Any] | None = None) -> str:
-    parts = [md_table([h for _, h in TABLE], [[r[c] for c, _ in TABLE] for r in rows]), "",
+    parts = [md_table([h for _, h in TABLE], [[r[c] for c, _ in TABLE] for r in rows]), "", RATIO_NOTE, "",
              "\n".join(f"- {b}" for b in bar_lines), "", "## Per-pass profile", "", pass_table(rows)]
     if rate:
         parts += ["## Shader evaluation rate", "", rate_markdown(rate)]
@@ -575,15 +609,15 @@ def profile_frames(session: Session, keys: tuple[str, ...] = ("noaa", "ss4", "am
     methods = {k: make_method(k, r, session.params.get(k), seed=session.seed) for k in keys}
     warm_up(methods, session.start)
     frame_range = list(session.frame_range)[: frames or None]
-    runs: list[dict[str, list[tuple[float, float, dict[str, float], float]]]] = []
+    runs: list[dict[str, list[tuple[float, float, dict[str, float], float, int]]]] = []
     for rep in range(repeats):
         if rep:
             for m in methods.values():
                 m.reset()
-        per: dict[str, list[tuple[float, float, dict[str, float], float]]] = {k: [] for k in keys}
+        per: dict[str, list[tuple[float, float, dict[str, float], float, int]]] = {k: [] for k in keys}
         for job in loop_frames(methods, alternating(list(keys), frame_range)):
             out = job.out
-            per[job.label].append((out.ms_total, job.wall_ms, out.ms, float(out.evals.mean())))
+            per[job.label].append((out.ms_total, job.wall_ms, out.ms, float(out.evals.mean()), job.frame))
             if progress:
                 print(f"profile run {rep + 1} of {repeats}, frame {job.frame}", file=sys.stderr, end="\r")
         runs.append(per)
@@ -598,16 +632,19 @@ def profile_frames(session: Session, keys: tuple[str, ...] = ("noaa", "ss4", "am
         for p in sorted(names, key=lambda p: PASS_ORDER.index(p) if p in PASS_ORDER else 99):
             row[f"ms_{p}"] = run_median([per[k] for per in runs], lambda x, p=p: x[2].get(p, 0.0))
         rows.append(row)
+    # × noaa and × ss4 frame by frame (paired_ratio): the median over the runs, and its lowest and
+    # highest run (what the machine's noise does to it); the ratio of the ms columns as *_of_medians.
     by = {r["method"]: r for r in rows}
-    per_run = {k: [statistics.median(x[0] for x in per[k]) for per in runs] for k in keys}  # each run's median
+    frame_ms = {k: [{x[4]: x[0] for x in per[k]} for per in runs] for k in keys}
+    frame_wall = {k: [{x[4]: x[1] for x in per[k]} for per in runs] for k in keys}
     for row in rows:
+        k = row["method"]
         for ref in ("noaa", "ss4"):
-            row[f"ms_vs_{ref}"] = row["ms_per_frame"] / by[ref]["ms_per_frame"] if ref in by else None
-            row[f"wall_vs_{ref}"] = row["wall_ms_per_frame"] / by[ref]["wall_ms_per_frame"] if ref in by else None
-            # the spread of the ratio from run to run (each run's medians): what the machine's noise does to it
-            ratios = [a / b for a, b in zip(per_run[row["method"]], per_run[ref])] if ref in by else []
-            row[f"ms_vs_{ref}_lo"] = min(ratios) if ratios else None
-            row[f"ms_vs_{ref}_hi"] = max(ratios) if ratios else None
+            pr = paired_ratio(frame_ms[k], frame_ms[ref]) if ref in by else None
+            pw = paired_ratio(frame_wall[k], frame_wall[ref]) if ref in by else None
+            row[f"ms_vs_{ref}"], row[f"ms_vs_{ref}_lo"], row[f"ms_vs_{ref}_hi"] = pr if pr else (None, None, None)
+            row[f"wall_vs_{ref}"] = pw[0] if pw else None
+            row[f"ms_vs_{ref}_of_medians"] = row["ms_per_frame"] / by[ref]["ms_per_frame"] if ref in by else None
     return rows
 
 
@@ -638,7 +675,10 @@ def profile(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool =
                       if repeats > 1 and a["ms_vs_ss4_lo"] else "")
             runs = f"{repeats} interleaved run{'s' if repeats > 1 else ''}"
             parts.append(f"amortized: {a['ms_vs_noaa']:.2f}× noaa, 1/{1 / a['ms_vs_ss4']:.1f} of ss4 "
-                         f"(sums of passes; medians of {runs}).{spread}\n")
+                         f"(sums of passes, frame by frame: each frame against the same frame of noaa and of ss4 "
+                         f"rendered beside it, the median of those ratios; median of {runs}).{spread} "
+                         f"The ratio of the ms/frame medians: {a['ms_vs_noaa_of_medians']:.2f}× noaa, "
+                         f"1/{1 / a['ms_vs_ss4_of_medians']:.1f} of ss4.\n")
         parts.append("Shader evaluation rate:\n\n" + rate_markdown(shader_rate(s, srows)))
     from workbench.engine.devices import describe
 
