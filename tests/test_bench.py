@@ -104,6 +104,11 @@ def test_bench_rows_per_setting(tiny_bench):
     assert {r["repeats"] for r in rows} == {"2"} and {r["deterministic"] for r in rows} == {"True"}
     by = {r["method"]: r for r in rows}
     assert float(by["noaa"]["ms_vs_noaa"]) == 1 and float(by["ss4"]["ms_vs_ss4"]) == 1
+    # × noaa frame by frame (paired_ratio), the ratio of the ms/frame medians beside it
+    a, n = by["amortized"], by["noaa"]
+    assert float(a["ms_vs_noaa_of_medians"]) == pytest.approx(float(a["ms_per_frame"]) / float(n["ms_per_frame"]),
+                                                             rel=1e-4)
+    assert 0 < float(a["ms_vs_noaa"]) and float(a["wall_vs_noaa"]) > 0
     assert {float(by[k]["evals_per_pixel"]) for k in ("noaa", "ss2", "ss3", "ss4")} == {1, 4, 9, 16}
     for r in rows:  # pass columns are positive times (their medians need not add up to the median frame)
         passes = [float(v) for k, v in r.items() if k.startswith("ms_") and k[3:] in bench.PASS_ORDER and v]
