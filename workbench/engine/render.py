@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
+import pyopencl.tools as clt
 
 from workbench.core import deform, user_shaders
 from workbench.core.materials import material_defines
@@ -97,6 +98,15 @@ class Renderer:
         self._no_items = g.zeros((1,), np.int32)  # r_items of a frame-mode "rays" launch (never read)
         self._ray_store: np.ndarray | None = None
         self._ray_buffer: cl.Buffer | None = None  # USE_HOST_PTR over the whole _ray_store, made with it
+        # A frame's own device arrays (each cast's surface, each shade's colours) come from this pool
+        # and go back to it when dropped; host rays for `cast` are built in one reused store. Fresh
+        # memory costs its page faults again (on a CPU device they land inside the kernels that
+        # first write it): ss4 at 512×384, ~150 MB of these a frame, spent ~6 % of its sum of passes
+        # on them (surface 32 -> 16 ms). Reuse is safe: the queue runs in order, so a kernel that
+        # writes a recycled buffer runs after every kernel enqueued on its former holder. Both keep the
+        # largest batch seen (ss4, or a ground-truth batch: 16 samples a pixel) for the renderer's life.
+        self._scratch = clt.MemoryPool(clt.ImmediateAllocator(g.queue))
+        self._host_rays: np.ndarray | None = None  # float32: (n, 6) rays then (n, 3) [a, b, 1] of `cast`
         self._frames: dict[int, cla.Array] = {}
         self._centers: np.ndarray | None = None
         self._in_flight: list[tuple[cl.Event, object]] = []  # host memory queued kernels read (cast)
@@ -134,8 +144,9 @@ class Renderer:
             self._centers.flags.writeable = False
         return self._centers
 
-    def rays(self, t: int, px: np.ndarray) -> np.ndarray:
-        """(..., 6) float32 rays (origin, unnormalized direction) through screen positions px (..., 2)."""
+    def rays(self, t: int, px: np.ndarray, store: np.ndarray | None = None) -> np.ndarray:
+        """(..., 6) float32 rays (origin, unnormalized direction) through screen positions px (..., 2);
+        built in `store` (float32, at least 9 floats per ray) where given, else in new arrays."""
         w2c, eye = self.scene.view(t)
         k = self.scene.intrinsics(self.width, self.height)
         # [a, b, 1] @ M with a = (x - cx) / fx, b = (y - cy) / fy and M = [[0, R_0], [0, R_1], [eye, R_2]]:
@@ -145,11 +156,15 @@ class Renderer:
         m = np.zeros((3, 6), np.float32)
         m[:, 3:] = w2c[:, :3]
         m[2, :3] = eye
-        ab1 = np.empty(px.shape[:-1] + (3,), np.float32)
+        lead = px.shape[:-1]
+        n = int(np.prod(lead, dtype=np.int64))
+        if store is None:
+            ab1, out = np.empty(lead + (3,), np.float32), np.empty(lead + (6,), np.float32)
+        else:
+            out, ab1 = store[: 6 * n].reshape(lead + (6,)), store[6 * n : 9 * n].reshape(lead + (3,))
         ab1[..., 0] = (px[..., 0] - np.float32(k[0, 2])) * np.float32(1.0 / k[0, 0])
         ab1[..., 1] = (px[..., 1] - np.float32(k[1, 2])) * np.float32(1.0 / k[1, 1])
         ab1[..., 2] = 1.0
-        out = np.empty(px.shape[:-1] + (6,), np.float32)
         return np.matmul(ab1, m, out=out)
 
     # }}}
@@ -159,7 +174,11 @@ class Renderer:
     def cast(self, t: int, px: np.ndarray) -> Surface:
         """Ray cast at screen positions px (..., 2) at frame t, then the surface pass."""
         t0 = time.perf_counter()
-        return self._cast_rays(t, self.rays(t, px).reshape(-1, 6), t0)
+        n = int(np.prod(px.shape[:-1], dtype=np.int64))
+        if self._host_rays is None or self._host_rays.size < 9 * n:
+            self._host_rays = np.empty(9 * max(n, self.width * self.height), np.float32)
+        # (the rays are read only during the cast itself: Open3D's cast_rays returns when done)
+        return self._cast_rays(t, self.rays(t, px, self._host_rays).reshape(-1, 6), t0)
 
     def cast_jittered(self, t: int, key: tuple[int, int], sigma: float, quad: int | None = None,
                       items: cla.Array | None = None) -> Surface:
@@ -221,8 +240,8 @@ class Renderer:
         n = rays.shape[0]
         self.rays_cast += n
         g = self.gpu
-        p_obj = g.empty((n, 4), np.float32)
-        n_obj = g.empty((n, 4), np.float32)
+        p_obj = cla.empty(g.queue, (n, 4), np.float32, allocator=self._scratch)
+        n_obj = cla.empty(g.queue, (n, 4), np.float32, allocator=self._scratch)
         # The hit arrays go to "surface" without a copy: on a CPU device (PoCL) a USE_HOST_PTR
         # buffer is the host memory itself. That memory must outlive the queued kernel, whoever
         # drops the Surface: it is held with the kernel's event until the event completes.
@@ -247,7 +266,7 @@ class Renderer:
         depth_view, bumped object-space normal and ks), from the same evaluation."""
         g = self.gpu
         if out is None:
-            out = g.empty((surf.n, 4), np.float32)
+            out = cla.empty(g.queue, (surf.n, 4), np.float32, allocator=self._scratch)
         try:
             shade = self.shade_pass if static is None else Pass(g, "shade.cl", "shade",
                                                                  dict(self.defines, STATIC_OUT=1))
