@@ -144,13 +144,17 @@ def check(queue: cl.CommandQueue, pass_name: str, kernel: cl.Kernel, args: tuple
     for a in sig:
         if not a.written or a.base not in _FLOAT_TYPES or a.index >= len(args):
             continue
-        buf = args[a.index]
-        if isinstance(buf, cla.Array):
-            buf = buf.base_data if buf.offset else buf.data
-        if not isinstance(buf, cl.Buffer):
+        buf = arr = args[a.index]
+        if isinstance(arr, cla.Array):
+            buf = arr.base_data if arr.offset else arr.data
+        else:
+            arr = None
+        if not isinstance(buf, cl.MemoryObjectHolder):  # a cl.Buffer, or a memory pool's (the renderer's scratch)
             continue
         dtype = np.dtype(_FLOAT_TYPES[a.base])
-        host = np.empty(buf.size // dtype.itemsize, dtype)
+        # up to the array's end: a pooled buffer may be larger than the array it backs (its size class)
+        nbytes = buf.size if arr is None else min(buf.size, arr.offset + arr.nbytes)
+        host = np.empty(nbytes // dtype.itemsize, dtype)
         cl.enqueue_copy(queue, host, buf)  # blocking, after the kernel (in-order queue)
         start, stop = _float_range(buf, host.size)
         bad = np.zeros(host.shape, bool)
