@@ -109,6 +109,7 @@ def test_bench_rows_per_setting(tiny_bench):
     assert float(a["ms_vs_noaa_of_medians"]) == pytest.approx(float(a["ms_per_frame"]) / float(n["ms_per_frame"]),
                                                              rel=1e-4)
     assert 0 < float(a["ms_vs_noaa"]) and float(a["wall_vs_noaa"]) > 0
+    assert float(a["ms_vs_noaa_lo"]) <= float(a["ms_vs_noaa"]) <= float(a["ms_vs_noaa_hi"])  # over the 2 runs
     assert {float(by[k]["evals_per_pixel"]) for k in ("noaa", "ss2", "ss3", "ss4")} == {1, 4, 9, 16}
     for r in rows:  # pass columns are positive times (their medians need not add up to the median frame)
         passes = [float(v) for k, v in r.items() if k.startswith("ms_") and k[3:] in bench.PASS_ORDER and v]

@@ -220,6 +220,23 @@ def paired_ratio(runs_a: list[dict[int, float]], runs_b: list[dict[int, float]])
     return statistics.median(per_run), min(per_run), max(per_run)
 
 
+def ratio_columns(rows: list[dict[str, Any]], frame_costs: dict[tuple[str, str], list[dict[int, float]]]) -> None:
+    """Set each row's × noaa and × ss4: `{ms,wall}_vs_{ref}` frame by frame (paired_ratio, from
+    frame_costs[(method, "ms" or "wall")], one {frame: cost} per run), `ms_vs_{ref}_lo`/`_hi` (its
+    lowest and highest run) and `{ms,wall}_vs_{ref}_of_medians` (the ratio of the median columns)."""
+    by = {r["method"]: r for r in rows}
+    for r in rows:
+        for ref in ("noaa", "ss4"):
+            b = by.get(ref)
+            for col, median_col in (("ms", "ms_per_frame"), ("wall", "wall_ms_per_frame")):
+                pr = paired_ratio(frame_costs[(r["method"], col)], frame_costs[(ref, col)]) if b else None
+                med, lo, hi = pr if pr else (None, None, None)
+                r[f"{col}_vs_{ref}"] = med
+                if col == "ms":
+                    r[f"ms_vs_{ref}_lo"], r[f"ms_vs_{ref}_hi"] = lo, hi
+                r[f"{col}_vs_{ref}_of_medians"] = r[median_col] / b[median_col] if b and b[median_col] else None
+
+
 def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
     """One row per setting: quality from the first run, cost as medians over runs of per-run medians."""
     w, h = sb.session.size
@@ -256,21 +273,10 @@ def bench_rows(sb: SessionBench) -> list[dict[str, Any]]:
         for p in passes:
             row[f"ms_{p}"] = run_median(per_run, lambda r, p=p: r.passes.get(p, 0.0))
         rows.append(row)
-    # × noaa and × ss4: frame by frame within each run (paired_ratio); the ratio of the ms columns
-    # beside them as *_of_medians.
-    def per_frame(label: str, value: Any) -> list[dict[int, float]]:
-        return [{r.frame: value(r) for r in res.rows if r.method == label and value(r) is not None}
-                for res in sb.runs]
-
-    by = {r["method"]: r for r in rows}
-    for r in rows:
-        for ref in ("noaa", "ss4"):
-            b = by.get(ref)
-            for col, value, median_col in (("ms", lambda x: x.ms, "ms_per_frame"),
-                                           ("wall", lambda x: x.wall_ms, "wall_ms_per_frame")):
-                pr = paired_ratio(per_frame(r["method"], value), per_frame(ref, value)) if b else None
-                r[f"{col}_vs_{ref}"] = pr[0] if pr else None
-                r[f"{col}_vs_{ref}_of_medians"] = r[median_col] / b[median_col] if b and b[median_col] else None
+    costs = {(s.label, col): [{r.frame: getattr(r, attr) for r in res.rows
+                               if r.method == s.label and getattr(r, attr) is not None} for res in sb.runs]
+             for s in sb.settings for col, attr in (("ms", "ms"), ("wall", "wall_ms"))}
+    ratio_columns(rows, costs)
     return rows
 
 
@@ -632,19 +638,9 @@ def profile_frames(session: Session, keys: tuple[str, ...] = ("noaa", "ss4", "am
         for p in sorted(names, key=lambda p: PASS_ORDER.index(p) if p in PASS_ORDER else 99):
             row[f"ms_{p}"] = run_median([per[k] for per in runs], lambda x, p=p: x[2].get(p, 0.0))
         rows.append(row)
-    # × noaa and × ss4 frame by frame (paired_ratio): the median over the runs, and its lowest and
-    # highest run (what the machine's noise does to it); the ratio of the ms columns as *_of_medians.
-    by = {r["method"]: r for r in rows}
-    frame_ms = {k: [{x[4]: x[0] for x in per[k]} for per in runs] for k in keys}
-    frame_wall = {k: [{x[4]: x[1] for x in per[k]} for per in runs] for k in keys}
-    for row in rows:
-        k = row["method"]
-        for ref in ("noaa", "ss4"):
-            pr = paired_ratio(frame_ms[k], frame_ms[ref]) if ref in by else None
-            pw = paired_ratio(frame_wall[k], frame_wall[ref]) if ref in by else None
-            row[f"ms_vs_{ref}"], row[f"ms_vs_{ref}_lo"], row[f"ms_vs_{ref}_hi"] = pr if pr else (None, None, None)
-            row[f"wall_vs_{ref}"] = pw[0] if pw else None
-            row[f"ms_vs_{ref}_of_medians"] = row["ms_per_frame"] / by[ref]["ms_per_frame"] if ref in by else None
+    # × noaa and × ss4 frame by frame, with the lowest and highest run (what the machine's noise does)
+    ratio_columns(rows, {(k, col): [{x[4]: x[i] for x in per[k]} for per in runs]
+                         for k in keys for col, i in (("ms", 0), ("wall", 1))})
     return rows
 
 
