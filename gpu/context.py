@@ -14,7 +14,7 @@ kernel tests assume IEEE division and square root, which OpenCL C otherwise leav
 LANES (shaders/common/lanes.cl): every program is also built with -DLANES=1 (one pixel per
 work-item, the GPU form) or -DLANES=8 (eight as float8, PoCL's SIMD form), as `choose_lanes`
 picks for the device; `WORKBENCH_LANES=1|8` overrides it. `GpuContext.lanes` is the choice and
-`local_1d`, `scan_group`, `scan_chunk` the local sizes that go with the device.
+`local_1d`, `scan_group`, `scan_chunk` and `local_gather` the local sizes that go with the device.
 Programs are built from shaders/ with `-I shaders/` so kernels include shared helpers, and are
 cached per (file, defines) for the life of the process (PoCL keeps its own binary cache on disk).
 Every launch goes through `GpuContext.run`, which records an OpenCL profiling event under a pass
@@ -39,6 +39,12 @@ from workbench.gpu import guard
 SHADER_DIR = Path(str(files("workbench.shaders")))  # package data (top-level shaders/ in the tree)
 LOCAL_1D = 64  # work-group size of every 1-D pass on a CPU device (GpuContext.local_1d)
 LOCAL_1D_GPU = 256  # on a GPU (at most the device's max work-group size)
+# Pass "gather"'s local size on a CPU device. PoCL keeps the private arrays that a kernel's loop
+# indexes at run time (gather's per-buffer setup and texels, 1.3 KB a work-item) as one array per
+# work-group: 4 MB at the (64, 48) it picks for 512×384, cold memory for every work-item. At (8, 1)
+# they stay in L1: gather 0.4-0.6 ms faster a frame on brick pan, the same bits. (A GPU: None, the
+# driver's choice.)
+LOCAL_GATHER_CPU = (8, 1)
 
 
 class GpuError(RuntimeError):
@@ -243,6 +249,7 @@ class GpuContext:
         self.lanes = choose_lanes(self.info, str(lanes) if lanes is not None else os.environ.get(LANES_ENV))
         self.local_1d, self.scan_chunk = local_sizes(self.info)
         self.scan_group = self.local_1d
+        self.local_gather = LOCAL_GATHER_CPU if "CPU" in self.info.type.split("/") else None
         try:
             self.ctx = cl.Context([self.device])
             self.queue = cl.CommandQueue(

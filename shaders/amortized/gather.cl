@@ -35,7 +35,8 @@
 // step 3 in all four buffers, so that §5.3 evaluates a fresh sample in each of its quadrants. Its
 // buffers hold the surface of one side of the edge, or of where the edge was: f~ would show the
 // sample's side alone, lagging behind a moving edge. Step 2 (b~) is unchanged.
-// Global size (ceil(width / LANES), height): one work-item does LANES consecutive pixels of a row.
+// Global size (ceil(width / LANES), height), the row padded to whole work-groups where the host sets
+// a local size (GpuContext.local_gather): one work-item does LANES consecutive pixels of a row.
 //
 // DERIVED (points = derived, the default): x_c and x_q are put on the sample's tangent plane, its
 // point and shading normal at frame t, by intersecting the rays through them (plane_point). The

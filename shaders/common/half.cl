@@ -26,7 +26,13 @@ FM_INLINE uint float_to_half(float f) {
     return h | sign;
 }
 
-// The same for 8 lanes (the branches as selects).
+// The same for 8 lanes. Where the device's compiler targets x86 with F16C (PoCL on the host CPU
+// defines __F16C__): vcvtps2ph, its immediate 0 = round to nearest even whatever MXCSR says, the
+// same halves (a NaN comes back quiet with its payload's top bits, not 0x7e00). Else the branches
+// above as selects.
+#if defined(__F16C__)
+FM_INLINE uint8 float_to_half8(float8 f) { return convert_uint8(as_ushort8(__builtin_ia32_vcvtps2ph256(f, 0))); }
+#else
 FM_INLINE uint8 float_to_half8(float8 f) {
     uint8 x = as_uint8(f);
     uint8 sign = (x >> 16) & 0x8000u;
@@ -37,6 +43,7 @@ FM_INLINE uint8 float_to_half8(float8 f) {
     uint8 h = ax >= 0x47800000u ? big : (ax < 0x38800000u ? sub : nrm);
     return h | sign;
 }
+#endif
 
 // half -> float (gather.cl's texel reads; vload_half4 is a library call on PoCL), with lanes.cl's
 // types. Exact, denormals included, Inf/NaN kept, sign copied: the half's exponent and mantissa

@@ -266,7 +266,10 @@ class AmortizedSupersampling(Method):
 
         # Steps 1-3 (§4.2): reproject into every buffer, test depths, reconstruct b̃ and f̃ (eq. 19-20).
         gather = Pass(g, "amortized/gather.cl", "gather", defines)
-        gather((-(-w // g.lanes), h), r_p_center=surf_c.p_obj, r_n_center=surf_c.n_obj, r_p_quad=surf_q.p_obj,
+        items, local = -(-w // g.lanes), g.local_gather
+        if local is not None:  # a row padded to whole work-groups (the kernel returns past the row)
+            items = -(-items // local[0]) * local[0]
+        gather((items, h), local, r_p_center=surf_c.p_obj, r_n_center=surf_c.n_obj, r_p_quad=surf_q.p_obj,
                r_n_quad=surf_q.n_obj, r_sample=sample, r_frames=frames, r_lanes=lanes, r_buffers=self.buffers,
                r_n_prev=n_prev, width=w, height=h, i_t=i, depth_tol=self.params["depth_tol"], has_buffer=has_buffer,
                rw_b_tilde=self.b_tilde, rw_f_tilde=self.f_tilde, rw_fail=self.fail, rw_aux=self.aux,
