@@ -169,7 +169,8 @@ def test_gather_with_cast_points_is_the_same_bits_at_lanes_1_and_8():
 
 
 def test_gpu_configuration_on_pocl_is_the_same_bits():
-    """What the probe picks for a GPU (LANES 1, 1-D local size 256, scan 256 × 16), forced on PoCL:
+    """What the probe picks for a GPU (LANES 1, 1-D local size 256, scan 256 × 16, gather's local size
+    left to the driver), forced on PoCL:
     every method's frames equal the default's bit for bit (teapot: silhouettes, adaptive samples)."""
     from workbench.engine.methods import make_method
     from workbench.engine.session import load
@@ -177,6 +178,7 @@ def test_gpu_configuration_on_pocl_is_the_same_bits():
     info = context.default_device(context.devices())
     gpu_like = context.GpuContext(info.spec, lanes=1)
     gpu_like.local_1d, gpu_like.scan_group, gpu_like.scan_chunk = 256, 256, 16
+    gpu_like.local_gather = None  # "gather": the driver's choice
     s = load(SESSIONS / "teapot.toml")
     out = {}
     for name, g in (("gpu", gpu_like), ("default", pocl_at(8))):
@@ -185,6 +187,36 @@ def test_gpu_configuration_on_pocl_is_the_same_bits():
         out[name] = [m.render(t).color for m in methods for t in range(s.start, s.start + 4)]
     for a, b in zip(out["gpu"], out["default"]):
         np.testing.assert_array_equal(a, b)
+
+
+def test_gather_local_size_and_padded_rows_change_no_byte():
+    """Pass "gather" at PoCL's own local size and at GpuContext.local_gather ((8, 1) on a CPU), its
+    row padded to whole work-groups (100 px at LANES 8: 13 work-items, launched as 16, the last 3
+    past the row): amortized's colour, maps, buffers and N bit for bit, over frames with adaptive
+    samples (brick pan's pan, the teapot's silhouettes)."""
+    from workbench.engine.methods import make_method
+    from workbench.engine.session import load
+
+    info = context.default_device(context.devices())
+    for session in ("brick_pan", "teapot"):
+        s = load(SESSIONS / f"{session}.toml")
+        out = {}
+        for local in ((8, 1), None):
+            g = context.GpuContext(info.spec, lanes=8)
+            g.local_gather = local
+            r = renderer(s.scene, (100, 37), g)
+            m = make_method("amortized", r, s.params.get("amortized"), seed=s.seed)
+            frames = []
+            for t in range(s.start, s.start + 6):
+                f = m.render(t)
+                # (the buffers as bytes: RELIGHT's packed normal planes are not halves, some read as NaN)
+                frames.append((f.color, f.maps, m.buffers.get().tobytes(), m.n_buf[0].get()))
+            out[local] = frames
+        assert context.GpuContext(info.spec, lanes=8).local_gather == (8, 1), "the CPU default this test is about"
+        for (c1, m1, b1, n1), (c2, m2, b2, n2) in zip(out[(8, 1)], out[None]):
+            assert np.array_equal(c1, c2) and b1 == b2 and np.array_equal(n1, n2), session
+            assert all(np.array_equal(m1[k], m2[k], equal_nan=True) for k in m1), session
+        assert any((f[1]["eval"] > 1).any() for f in out[None]), f"{session}: no adaptive samples drawn"
 
 
 def test_user_shader_scene_is_the_same_bits_at_lanes_1_and_8():
