@@ -287,6 +287,32 @@ def test_paired_ratio_under_a_load_change():
     assert bench.paired_ratio([{0: 1.0}], [{1: 1.0}]) is None
 
 
+@pytest.mark.parametrize("n", [2, 3, 4, 7, 19])
+def test_interleaved_order_is_balanced_for_the_method_before(n):
+    """The loop's order (loop.interleaved): every method at frame t before any at t + 1; over one cycle
+    of orders every method comes right after every other equally often and sits at every position
+    equally often (a method costs more right after ss4: no setting may be its neighbour every frame).
+    For two methods it is forward, then reversed."""
+    from collections import Counter
+
+    from workbench.engine.loop import balanced_orders, interleaved
+
+    labels = [f"m{i}" for i in range(n)]
+    cycle = len(balanced_orders(n))
+    assert cycle == (n if n % 2 == 0 else 2 * n)
+    jobs = list(interleaved(labels, range(10, 10 + 2 * cycle)))
+    frames = [jobs[i : i + n] for i in range(0, len(jobs), n)]
+    for i, f in enumerate(frames):
+        assert sorted(k for k, _ in f) == sorted(labels) and {t for _, t in f} == {10 + i}
+    orders = [[k for k, _ in f] for f in frames[:cycle]]
+    after = Counter((a, b) for o in orders for a, b in zip(o, o[1:]))
+    assert len(after) == n * (n - 1) and len(set(after.values())) == 1, after
+    at = Counter((k, i) for o in orders for i, k in enumerate(o))
+    assert len(at) == n * n and len(set(at.values())) == 1
+    if n == 2:
+        assert orders == [["m0", "m1"], ["m1", "m0"]]
+
+
 def test_bad_repeats(tmp_path, capsys):
     """--repeats 0 is bad input: one line naming the option, exit 2, nothing written."""
     out = tmp_path / "out"

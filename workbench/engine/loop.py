@@ -4,8 +4,8 @@ One loop serves `workbench run`, the bench, the profile and the GUI's render pro
 
 - `warm_up`: each method renders one frame, then resets, so OpenCL JIT time is not charged to
   its first frame;
-- `alternating`: every method renders frame t before any renders t + 1, in alternating order,
-  so machine drift (a shared 2-core machine) hits all methods alike;
+- `interleaved`: every method renders frame t before any renders t + 1, in orders balanced so that
+  machine drift (a shared 2-core machine) and the method rendered just before hit all alike;
 - `frames`: renders the (label, t) jobs it is given and yields each output with its host time.
 
 `run` adds ground truth and metrics on top, and feeds sinks (a recording, a GUI, a test):
@@ -49,10 +49,29 @@ def warm_up(methods: dict[str, Method], t: int) -> None:
         m.reset()
 
 
-def alternating(labels: list[str], frames: Iterable[int]) -> Iterator[tuple[str, int]]:
-    """(label, t): every method at frame t before any at t + 1, the order reversed every other frame."""
+def balanced_orders(n: int) -> list[list[int]]:
+    """Orders of 0..n-1, one per frame in turn, in which every method comes right after every other
+    equally often, and at every position equally often: a Williams design (a Latin square balanced
+    for carryover; for odd n with its mirror image, 2n rows). Why: a method's frame costs more right
+    after a heavy one (brick pan at 512×384, 24 frames: amortized 1.35× noaa right after ss4 against
+    1.25× elsewhere, ss3 +4 %: its caches cold). Reversing every other frame, as before, put the same
+    two methods after ss4 in every frame. For n = 2 this is that order: forward, then reversed."""
+    if n < 1:
+        return [[]]
+    first, lo, hi = [0], 1, n - 1  # 0, 1, n-1, 2, n-2, ...
+    while len(first) < n:
+        first.append(lo if len(first) % 2 else hi)
+        lo, hi = (lo + 1, hi) if len(first) % 2 == 0 else (lo, hi - 1)
+    rows = [[(x + r) % n for x in first] for r in range(n)]
+    return rows + [row[::-1] for row in rows] if n % 2 else rows
+
+
+def interleaved(labels: list[str], frames: Iterable[int]) -> Iterator[tuple[str, int]]:
+    """(label, t): every method at frame t before any at t + 1, frame n in order n of
+    `balanced_orders`, so that neither machine drift nor the method rendered just before favours one."""
+    rows = balanced_orders(len(labels))
     for n, t in enumerate(frames):
-        yield from ((key, t) for key in (labels if n % 2 == 0 else labels[::-1]))
+        yield from ((labels[i], t) for i in rows[n % len(rows)])
 
 
 @dataclass
@@ -136,7 +155,7 @@ def run(session: Session, *, renderer: Renderer | None = None,
     """Render every method of the session against ground truth, feeding `sinks`.
 
     `settings` (label, method key, params) replaces the session's methods, e.g. one method at
-    several parameter values, all in the same alternating loop (rows are named by label).
+    several parameter values, all in the same interleaved loop (rows are named by label).
     `sweep_jittered` picks jittered's α by a PSNR sweep first (the run's copy of the parameters;
     the session is not changed). `flicker_pairs` also renders the ground truth of the frame before
     each quality frame, so flicker is measured even when quality frames are not consecutive.
@@ -190,7 +209,7 @@ def run(session: Session, *, renderer: Renderer | None = None,
     prev: dict[str, tuple[int, np.ndarray]] = {}
     device: dict[str, int] = {}
     bar = tqdm(total=session.frames, desc="methods", unit="frame", disable=not progress, file=sys.stderr)
-    for job in frames(methods, alternating(labels, session.frame_range)):
+    for job in frames(methods, interleaved(labels, session.frame_range)):
         key, t, out = job.label, job.frame, job.out
         for s in sinks:
             if s.output is not None:

@@ -8,7 +8,8 @@ Per session:
   nothing), τ_ε; a method with no knob listed here (noaa, or one added later) runs at its
   session parameters. Each setting is a label (`amortized tau_b=0.1`), a method key and params.
 - `run_settings()`: all settings of the session in ONE `workbench.engine.loop.run` call, frame by frame
-  in alternating order, so machine drift hits every setting alike; ground truth also at the frame
+  in balanced orders (`loop.interleaved`), so machine drift and the setting just before hit every
+  setting alike; ground truth also at the frame
   before each quality frame, so flicker is measured. Repeated `repeats` times: ms are the median
   over repeats of each run's median over frames; quality is deterministic (same device, same
   seeds), and every repeat is checked to give the same PSNR and SSIM bit for bit.
@@ -41,7 +42,7 @@ from typing import Any
 
 from workbench.core.errors import WorkbenchError
 from workbench.core.files import SESSIONS_DIR, write_atomic
-from workbench.engine.loop import JITTERED_SWEEP, alternating, run, warm_up
+from workbench.engine.loop import JITTERED_SWEEP, interleaved, run, warm_up
 from workbench.engine.loop import frames as loop_frames
 from workbench.engine.methods import make_method, method_class
 from workbench.engine.results import FrameRow, RunResult
@@ -605,7 +606,7 @@ def bench(sessions: list[tuple[str, Session]], out_dir: Path, progress: bool = T
 def profile_frames(session: Session, keys: tuple[str, ...] = ("noaa", "ss4", "amortized"), frames: int | None = None,
                    progress: bool = True, repeats: int = 1) -> list[dict[str, Any]]:
     """Per-pass medians of `keys` at the session's parameters over its frames, no ground truth:
-    the same alternating loop as `run` (warm-up frame, then reset), timing only. With `repeats`
+    the same interleaved loop as `run` (warm-up frame, then reset), timing only. With `repeats`
     the loop runs that many times (every method reset before each) and each figure is the median
     over the runs of its per-run median, as `bench` reports its settings' cost."""
     from workbench.engine.render import Renderer
@@ -621,7 +622,7 @@ def profile_frames(session: Session, keys: tuple[str, ...] = ("noaa", "ss4", "am
             for m in methods.values():
                 m.reset()
         per: dict[str, list[tuple[float, float, dict[str, float], float, int]]] = {k: [] for k in keys}
-        for job in loop_frames(methods, alternating(list(keys), frame_range)):
+        for job in loop_frames(methods, interleaved(list(keys), frame_range)):
             out = job.out
             per[job.label].append((out.ms_total, job.wall_ms, out.ms, float(out.evals.mean()), job.frame))
             if progress:
