@@ -1,7 +1,8 @@
 """common/half.cl: the half <-> float conversions the kernels use instead of vload_half/vstore_half
 (library calls on PoCL), on every device and LANES: every one of the 65536 half bit patterns to
 float (gather.cl's texel reads: the integer form, or F16C's vcvtph2ps where PoCL targets it), and
-floats to half with round to nearest even (update.cl, resolve.cl), against NumPy."""
+floats to half with round to nearest even (update.cl, resolve.cl: the selects form, or F16C's
+vcvtps2ph at LANES 8 where PoCL targets it), against NumPy."""
 
 from __future__ import annotations
 
