@@ -42,8 +42,7 @@ LOCAL_1D_GPU = 256  # on a GPU (at most the device's max work-group size)
 # Pass "gather"'s local size on a CPU device. PoCL keeps the private arrays that a kernel's loop
 # indexes at run time (gather's per-buffer setup and texels, 1.3 KB a work-item) as one array per
 # work-group: 4 MB at the (64, 48) it picks for 512×384, cold memory for every work-item. At (8, 1)
-# they stay in L1: gather 0.4-0.6 ms faster a frame on brick pan, the same bits. (A GPU: None, the
-# driver's choice.)
+# they stay in L1: gather 0.4-0.6 ms faster a frame on brick pan, the same bits (local_sizes).
 LOCAL_GATHER_CPU = (8, 1)
 
 
@@ -109,12 +108,13 @@ def choose_lanes(info: DeviceInfo, override: str | None = None) -> int:
     return 8 if "CPU" in info.type.split("/") else 1
 
 
-def local_sizes(info: DeviceInfo) -> tuple[int, int]:
-    """(local size of 1-D passes and of the scan's work-groups, pixels per scan work-item): on a CPU
-    64 work-items of 64 pixels (few barrier regions per group), on a GPU 256 (capped at the
-    device's limit, a power of two) of 16 pixels (four words read per work-item)."""
+def local_sizes(info: DeviceInfo) -> tuple[int, int, tuple[int, int] | None]:
+    """(local size of 1-D passes and of the scan's work-groups, pixels per scan work-item, local size
+    of pass "gather"): on a CPU 64 work-items of 64 pixels (few barrier regions per group) and
+    LOCAL_GATHER_CPU, on a GPU 256 (capped at the device's limit, a power of two) of 16 pixels (four
+    words read per work-item) and None (the driver's choice)."""
     if "CPU" in info.type.split("/"):
-        return LOCAL_1D, 64
+        return LOCAL_1D, 64, LOCAL_GATHER_CPU
     try:
         most = int(info.device.max_work_group_size)
     except cl.Error:
@@ -122,7 +122,7 @@ def local_sizes(info: DeviceInfo) -> tuple[int, int]:
     size = LOCAL_1D_GPU
     while size > most:
         size //= 2
-    return max(size, 1), 16
+    return max(size, 1), 16, None
 
 
 def _device_type(d: cl.Device) -> str:
@@ -247,9 +247,8 @@ class GpuContext:
         # options, then the user's (which come last, so they can change what comes before).
         self.build_options = exactness_options(self.device) + self.options
         self.lanes = choose_lanes(self.info, str(lanes) if lanes is not None else os.environ.get(LANES_ENV))
-        self.local_1d, self.scan_chunk = local_sizes(self.info)
+        self.local_1d, self.scan_chunk, self.local_gather = local_sizes(self.info)
         self.scan_group = self.local_1d
-        self.local_gather = LOCAL_GATHER_CPU if "CPU" in self.info.type.split("/") else None
         try:
             self.ctx = cl.Context([self.device])
             self.queue = cl.CommandQueue(

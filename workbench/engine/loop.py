@@ -58,10 +58,7 @@ def balanced_orders(n: int) -> list[list[int]]:
     two methods after ss4 in every frame. For n = 2 this is that order: forward, then reversed."""
     if n < 1:
         return [[]]
-    first, lo, hi = [0], 1, n - 1  # 0, 1, n-1, 2, n-2, ...
-    while len(first) < n:
-        first.append(lo if len(first) % 2 else hi)
-        lo, hi = (lo + 1, hi) if len(first) % 2 == 0 else (lo, hi - 1)
+    first = [0] + [(j + 1) // 2 if j % 2 else n - j // 2 for j in range(1, n)]  # 0, 1, n-1, 2, n-2, ...
     rows = [[(x + r) % n for x in first] for r in range(n)]
     return rows + [row[::-1] for row in rows] if n % 2 else rows
 
